@@ -23,7 +23,8 @@ along the step just made (a predictor reversal is retried smaller, never taken f
 fold), the tangent turned less than ``min_tangent_cos`` allows, and the trivial Floquet
 multiplier did not jump beyond ``trivial_tol`` (the corrector fell onto another solution,
 such as the equilibrium).  Special points are then gated by accuracy
-(:mod:`railhunt.continuation.events`): ``"suspect"`` where the Floquet data cannot be trusted.
+(:mod:`railhunt.continuation.events`): ``"suspect"`` where the Floquet data cannot be trusted,
+``"limited"`` where they can but the integration error keeps the location from ``event_p_tol``.
 """
 from __future__ import annotations
 
@@ -171,7 +172,9 @@ class ContinuationSettings:
     refine : bool
         Locate detected events (otherwise they are reported as guesses).
     event_p_tol : float
-        Target precision of refined events in ``p`` (parameter units).
+        Target precision of refined events in ``p`` (parameter units).  An event that the
+        integration error keeps from it is ``"limited"`` (:mod:`railhunt.continuation.events`),
+        its achievable error in ``precision``.
     max_event_iterations : int
         Corrector solves per refinement.
     trivial_tol : float
@@ -617,7 +620,8 @@ def _with_test_function_error(tr: _Tracer, kind: str, sp: SpecialPoint, a: Branc
     tighter integration (CVODES at rtol/100, atol/100; RK4 with twice the steps); the
     change ``dg``, divided by the smaller secant slope of the test function from the
     located point to either end of the bracket, bounds the error of ``p`` that no
-    refinement removes.
+    refinement removes.  A ``"converged"`` point whose precision is so widened beyond
+    ``event_p_tol`` becomes ``"limited"`` (located as well as the integration allows).
     Skipped for a user-given flow map (``ShootingSettings.flow``), which cannot be refined.
     """
     shooting = tr.settings.shooting
@@ -646,7 +650,8 @@ def _with_test_function_error(tr: _Tracer, kind: str, sp: SpecialPoint, a: Branc
     if p_int <= sp.precision:
         return sp
     note = f"precision widened to the integration error of the test function ({abs(fine_g - coarse_g):.2g})"
-    return replace(sp, precision=float(p_int), message="; ".join(m for m in (sp.message, note) if m))
+    status = "limited" if sp.status == "converged" and p_int > tr.settings.event_p_tol else sp.status
+    return replace(sp, precision=float(p_int), status=status, message="; ".join(m for m in (sp.message, note) if m))
 
 
 def _monodromy(tr: _Tracer, sp: SpecialPoint, p: np.ndarray) -> np.ndarray:

@@ -30,8 +30,16 @@ root-finding bound is the change of ``p`` over the final bracket for PD / NS; at
 ``p`` is extremal, so it is ``|dp/ds| * (bracket arclength) / 2`` instead (``dp/ds``
 varies linearly through zero).
 
-Accuracy gate: a located point is ``"converged"`` only where its test data can be
-trusted.  It is ``"suspect"`` (with the reason in ``message``) when the trivial
+Statuses (:data:`STATUSES`): ``"converged"`` when the refinement met the requested
+``p_tol``; ``"limited"`` when it stopped short of ``p_tol`` because the integration error
+``p_error`` (or, rarely, the resolution of the chord) bounds the achievable precision: the
+location is as good as the integrator allows and ``precision`` (> ``p_tol``) says how
+good; tighten the integrator to do better.  Both are usable locations (:data:`LOCATED`,
+:attr:`SpecialPoint.located`).  ``"guess"`` when not refined or the refinement failed;
+``"suspect"`` when the accuracy gate fails (it wins over ``"limited"``).
+
+Accuracy gate: a located point is ``"converged"`` or ``"limited"`` only where its test data
+can be trusted.  It is ``"suspect"`` (with the reason in ``message``) when the trivial
 multiplier of the located orbit or of either bracket end is off 1 by more than
 ``trivial_tol``, or when that error (the size of the integration error in the monodromy
 and hence in every test function) is not below the change of the test function across
@@ -49,11 +57,14 @@ import numpy as np
 from railhunt.continuation.floquet import Floquet
 from railhunt.continuation.jsonable import fields_json
 
-__all__ = ["SpecialPoint", "EventSample", "KINDS", "STATUSES", "ORBIT_EVENTS", "detect_events",
+__all__ = ["SpecialPoint", "EventSample", "KINDS", "STATUSES", "LOCATED", "ORBIT_EVENTS", "detect_events",
            "event_function", "locate_event", "accuracy_issues"]
 
 KINDS = ("fold", "branch_point", "period_doubling", "neimark_sacker", "hopf")
-STATUSES = ("converged", "guess", "suspect")
+STATUSES = ("converged", "limited", "guess", "suspect")
+#: statuses whose location is usable: refined to ``p_tol`` ("converged") or as far as the
+#: integration error allows ("limited", error bound in ``precision``)
+LOCATED = ("converged", "limited")
 #: event kinds of periodic orbits, in detection order
 ORBIT_EVENTS = ("fold", "branch_point", "period_doubling", "neimark_sacker")
 
@@ -73,12 +84,17 @@ class SpecialPoint:
     x0 : array (n,)
         Point of the orbit at the event (the equilibrium for "hopf").
     period : float, s
-    status : {"converged", "guess", "suspect"}
+    status : {"converged", "limited", "guess", "suspect"}
         ``"converged"`` when the refinement met its tolerance and the Floquet data pass
-        the accuracy gate (module docstring); ``"suspect"`` when they do not (reason in
-        ``message``); ``"guess"`` when not refined or the refinement failed.
+        the accuracy gate (module docstring); ``"limited"`` when the data pass the gate
+        but the refinement stopped at the integration error, above the requested
+        tolerance (the achievable error is ``precision``; the reason in ``message``);
+        ``"suspect"`` when the gate fails (reason in ``message``; it wins over
+        ``"limited"``); ``"guess"`` when not refined or the refinement failed.
     precision : float
         Estimated error in ``p`` (parameter units); nan when unknown.
+    located : bool (property)
+        ``status in LOCATED``: ``"converged"`` or ``"limited"``, a usable location.
     multipliers : complex array (n,) or None
         Floquet multipliers at the event.
     iterations : int
@@ -112,6 +128,11 @@ class SpecialPoint:
             raise ValueError(f"kind must be one of {KINDS}, got {self.kind!r}")
         if self.status not in STATUSES:
             raise ValueError(f"status must be one of {STATUSES}, got {self.status!r}")
+
+    @property
+    def located(self) -> bool:
+        """A usable location: status ``"converged"`` or ``"limited"`` (:data:`LOCATED`)."""
+        return self.status in LOCATED
 
     def to_json(self) -> dict:
         """All fields as plain JSON values (nan -> None, complex -> [re, im])."""
@@ -262,7 +283,8 @@ def locate_event(kind: str, solve_at: Callable[[float], EventSample | None], a: 
         Branch index of ``b``.
     p_tol : float
         Target precision in ``p`` (parameter units); the search also stops once the
-        bracket is narrower than the integration error ``p_error`` of the best sample.
+        bracket is narrower than the integration error ``p_error`` of the best sample
+        (status ``"limited"`` when the precision is then larger than ``p_tol``).
     max_iterations : int
         Limit on corrector solves.
     chord_length : float
@@ -275,6 +297,9 @@ def locate_event(kind: str, solve_at: Callable[[float], EventSample | None], a: 
     Returns
     -------
     SpecialPoint or None
+        Status ``"converged"`` (precision <= ``p_tol``), ``"limited"`` (refined as far as
+        the integration error allows, precision > ``p_tol``), ``"suspect"`` (accuracy
+        gate failed) or ``"guess"`` (refinement failed).
         None when the test function does not change sign (a false detection, e.g. two
         real multipliers outside the unit circle becoming a complex pair).
     """
@@ -320,8 +345,13 @@ def locate_event(kind: str, solve_at: Callable[[float], EventSample | None], a: 
             break
     precision = max(_precision(kind, lo, hi, best, chord_length), best.p_error)
     if status == "converged" and precision > p_tol:
-        message = (f"precision {precision:.3g} limited by the integration error (requested {p_tol:.3g}); "
-                   "tighten the integrator to do better")
+        status = "limited"
+        if best.p_error >= precision:
+            message = (f"precision {precision:.3g} limited by the integration error (requested {p_tol:.3g}); "
+                       "tighten the integrator to do better")
+        else:  # the bracket collapsed in sigma before the root bound reached p_tol
+            message = (f"precision {precision:.3g} limited by the resolution of the chord (requested {p_tol:.3g}; "
+                       f"integration error {best.p_error:.3g})")
     why = accuracy_issues(kind, (a, b, best), abs(ga - gb), trivial_tol)
     if why:
         status = "suspect"

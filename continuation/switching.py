@@ -99,7 +99,8 @@ def switch_branch(problem: Problem, special_point: SpecialPoint,
     BranchStart
         For :func:`~railhunt.continuation.branch.trace`.  For a period doubling the orbit
         has twice the period.  ``converged`` False with the reason when the point is not
-        trustworthy (status ``"suspect"`` or ``"guess"``), the kernel is not
+        trustworthy (status ``"suspect"`` or ``"guess"``; ``"converged"`` and ``"limited"``
+        are switched from), the kernel is not
         two-dimensional, or the corrector fails.
     """
     sp = special_point
@@ -139,7 +140,7 @@ def switch_branch(problem: Problem, special_point: SpecialPoint,
     origin = PeriodicOrbit(nodes[0].copy(), period, params, ev.monodromy, np.full(n, np.nan, complex), True,
                            "converged", 0, float(np.max(np.abs(ev.residual))), nodes.copy(), None, "",
                            settings.shooting.integrator)
-    if sp.status != "converged":
+    if not sp.located:  # "converged" or "limited" (to the integration error): a usable location
         return _failed(sp, origin, "not_converged",
                        f"the {sp.kind} at {sp.par}={sp.p:.6g} is {sp.status!r} ({sp.message}): no switch from it")
     # kernel of G_u in the weighted coordinates y = sqrt(w) u, where the tangent is unit

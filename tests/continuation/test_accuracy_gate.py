@@ -118,7 +118,7 @@ def test_loose_steps_across_a_fold_neither_miss_it_nor_jump(p_scale, theta, ds, 
     assert radius.min() > 0.09  # never onto the equilibrium
     assert np.all(np.diff(radius) > 0)  # from the Hopf point over the fold onto the stable cycles, no retracing
     folds = br.special("fold")
-    assert len(folds) == 1 and folds[0].status == "converged" and abs(folds[0].p + 0.25) < 1e-8
+    assert len(folds) == 1 and folds[0].located and abs(folds[0].p + 0.25) < 1e-8  # converged or limited
     assert not br.special("branch_point")
     mu, r2 = br.p, radius**2
     below = r2 < 0.5 - 1e-3

@@ -59,12 +59,12 @@ def test_fold_of_cycles_is_located_exactly(nf_branch):
     folds = br.special("fold")
     assert len(folds) == 1
     fold = folds[0]
-    assert fold.status == "converged"
+    # the requested 1e-10 is below what CVODES at rtol 1e-10 allows: the status and the message say so
+    assert fold.status == "limited" and fold.located
+    assert fold.precision > SETTINGS.event_p_tol and "limited by the integration error" in fold.message
     # 1e-8 relative; CVODES at rtol 1e-10 gives ~5e-10 here, and the estimate must cover the error
     assert abs(fold.p + 0.25) < 2.5e-9
     assert abs(fold.p + 0.25) <= fold.precision < 1e-8
-    # the requested 1e-10 is below what CVODES at rtol 1e-10 allows: the message says so
-    assert fold.precision > SETTINGS.event_p_tol and "limited by the integration error" in fold.message
     assert np.linalg.norm(fold.x0) == pytest.approx(np.sqrt(0.5), abs=1e-6)
     assert fold.period == pytest.approx(TWO_PI, abs=1e-8)
     assert br.special("hopf")[0].p == 0.0
@@ -165,7 +165,7 @@ def test_period_doubling_in_the_rossler_system():
     assert o.converged and o.stable
     br = trace(P, o, par="c", settings=ContinuationSettings(ds=0.05, ds_max=0.2, max_steps=30, p_max=3.2))
     pds = br.special("period_doubling")
-    assert len(pds) == 1 and pds[0].status == "converged"
+    assert len(pds) == 1 and pds[0].located
     pd = pds[0]
     # first period doubling of the period-1 cycle for a = b = 0.2 near c = 2.83 (period-1 at
     # c = 2.5, period-2 at c = 3.5 in Strogatz' Roessler figures)
@@ -203,7 +203,7 @@ def test_neimark_sacker_on_a_constructed_torus_bifurcation():
     assert o.converged and o.stable
     br = trace(P, o, par="mu", settings=ContinuationSettings(ds=0.05, max_steps=20, p_max=0.2))
     ns = br.special("neimark_sacker")
-    assert len(ns) == 1 and ns[0].status == "converged"
+    assert len(ns) == 1 and ns[0].located
     assert abs(ns[0].p) < 1e-8
     mu = ns[0].multipliers
     pair = mu[np.abs(mu.imag) > 1e-6]

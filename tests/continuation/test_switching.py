@@ -68,7 +68,7 @@ def test_symmetry_breaking_branch_point_is_detected_without_a_fold(symmetric):
     bps = br.special("branch_point")
     assert len(bps) == 1 and not br.special("fold")
     bp = bps[0]
-    assert bp.status == "converged"
+    assert bp.located  # "limited": the requested 1e-10 is below the integration error
     assert abs(bp.p) < 1e-8  # exp(2 pi mu) = 1; CVODES at rtol 1e-10 gives ~3e-9
     # the claimed precision covers that error: the multiplier's own integration error is in it
     assert abs(bp.p) <= bp.precision < 1e-8
@@ -104,7 +104,8 @@ def test_switch_onto_the_period_doubled_rossler_branch():
     o = find_periodic_orbit(P, [-3.5, 0.0, 0.03], 5.75)
     one = trace(P, o, par="c", settings=ContinuationSettings(ds=0.05, ds_max=0.2, max_steps=30, p_max=3.2))
     pd = one.special("period_doubling")[0]
-    assert pd.status == "converged" and pd.p == pytest.approx(2.832, abs=1e-3)
+    # "limited" (CVODES at rtol 1e-10 allows no 1e-10 in c): a usable location, and switch_branch takes it
+    assert pd.status == "limited" and pd.p == pytest.approx(2.832, abs=1e-3)
     settings = ContinuationSettings(ds=0.05, ds_max=0.3, max_steps=60, p_max=5.7)
     new = switch_branch(P, pd, settings)
     assert new.converged, new.message
@@ -118,7 +119,7 @@ def test_switch_onto_the_period_doubled_rossler_branch():
     assert np.all(two.period > 1.9 * pd.period)
     pds = two.special("period_doubling")
     assert pds[0].index == 0 and pds[0].p == pd.p  # the switch point is recorded
-    assert len(pds) == 2 and pds[1].status == "converged"
+    assert len(pds) == 2 and pds[1].located
     assert pds[1].p == pytest.approx(3.837, abs=2e-3)  # period 2 -> 4
     assert two.stable[two.p < pds[1].p].all() and not two.stable[two.p > pds[1].p].any()
     # the period-2 orbit at c = 5.7 against ChaosBook's values
