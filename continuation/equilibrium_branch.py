@@ -54,7 +54,8 @@ class EquilibriumSettings:
     detect : tuple of str
         Subset of ``("fold", "branch_point", "hopf")``.
     hopf_newton : NewtonSettings
-        Newton settings of the Hopf refinement.
+        Newton settings of the Hopf refinement (with ``floor_factor``, a Hopf point where
+        Newton stops at its noise floor is ``"limited"``, not ``"converged"``).
     imag_tol : float
         Eigenvalues with ``|Im| <= imag_tol * (1 + |lambda|)`` count as real.
     """
@@ -215,10 +216,16 @@ def _hopf(problem: Problem, par: str, params, a: CurvePoint, b: CurvePoint, lam_
     lo, hi = sorted((a.u[-1], b.u[-1]))
     slack = hi - lo
     if hp.converged and lo - slack <= hp.value <= hi + slack:
-        precision = s.hopf_newton.tol / max(abs(hp.crossing_speed), 1e-300) if np.isfinite(hp.crossing_speed) \
-            else math.nan
-        return SpecialPoint("hopf", index, hp.value, hp.x.copy(), 2 * math.pi / hp.omega, "converged",
-                            float(precision), None, hp.iterations, f"omega={hp.omega:.10g}, l1={hp.l1:.6g}")
+        # Newton stopped at its noise floor (residual in (tol, floor_factor tol]): located as well as the
+        # evaluation noise allows, not to tol
+        floor = hp.status == "noise_floor"
+        residual = max(s.hopf_newton.tol, hp.residual_norm) if floor else s.hopf_newton.tol
+        precision = residual / max(abs(hp.crossing_speed), 1e-300) if np.isfinite(hp.crossing_speed) else math.nan
+        note = (f"; precision limited by the noise floor of Newton (residual {hp.residual_norm:.3g} > tol "
+                f"{s.hopf_newton.tol:.3g})" if floor else "")
+        return SpecialPoint("hopf", index, hp.value, hp.x.copy(), 2 * math.pi / hp.omega,
+                            "limited" if floor else "converged", float(precision), None, hp.iterations,
+                            f"omega={hp.omega:.10g}, l1={hp.l1:.6g}{note}")
     why = hp.message if not hp.converged else f"Newton went to {par}={hp.value:.6g}, outside the bracket"
     return SpecialPoint("hopf", index, float(u[-1]), u[:n].copy(), 2 * math.pi / omega if omega > 0 else math.nan,
                         "guess", float(hi - lo), None, hp.iterations, f"not refined ({hp.status}): {why}")

@@ -52,6 +52,22 @@ def test_brusselator_hopf_point_on_the_equilibrium_branch():
     np.testing.assert_array_equal(b.stable, b.p < 1 + 1.5**2)
 
 
+def test_hopf_point_stopped_at_the_newton_noise_floor_is_limited():
+    # the same Brusselator Hopf point (Strogatz, Sec. 8.3: b = 1 + a^2) with a Newton tolerance below round-off:
+    # Newton ends at its noise floor (residual ~1e-15 > tol), so the point is located as well as the evaluation
+    # allows, not to tol: "limited", its precision from the residual actually reached
+    from railhunt.continuation.newton import NewtonSettings
+    P = Problem.from_callable(lambda x, p: [p[0] - (p[1] + 1) * x[0] + x[0] ** 2 * x[1], p[1] * x[0] - x[0] ** 2 * x[1]],
+                              2, ["a", "b"], x0=[1.5, 1.0], p0=[1.5, 1.5])
+    newton = NewtonSettings(tol=1e-18, floor_factor=1e4, damping=False)
+    b = continue_equilibria(P, "b", settings=EquilibriumSettings(p_min=0.5, p_max=5, hopf_newton=newton))
+    hopf = b.special("hopf")
+    assert len(hopf) == 1 and hopf[0].status == "limited" and hopf[0].located
+    assert "noise floor" in hopf[0].message
+    assert newton.tol < hopf[0].precision < 1e-12
+    assert abs(hopf[0].p - (1 + 1.5**2)) <= hopf[0].precision
+
+
 def test_settings_validation_shows_bad_value():
     with pytest.raises(ValueError, match="'saddle'"):
         EquilibriumSettings(detect=("saddle",))
