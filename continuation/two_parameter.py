@@ -54,6 +54,7 @@ import numpy as np
 
 from railhunt.continuation.curve import (CurvePoint, CurveProblem, CurveSettings, locate, read_at,
                                          trace_curve)
+from railhunt.continuation.events import LOCATED
 from railhunt.continuation.hopf import HopfPoint, first_lyapunov, hopf_system, solve_hopf
 from railhunt.continuation.newton import NewtonSettings, newton
 from railhunt.continuation.problem import Problem
@@ -135,11 +136,16 @@ class Codim2Point:
     p : array (m,)
     x : array (n,)
         Equilibrium (or a point of the cycle).
-    status : {"converged", "guess"}
+    status : {"converged", "limited", "guess"}
+        ``"limited"``: a Bogdanov-Takens point whose Newton polish stopped at its noise
+        floor (``NewtonSettings.floor_factor``), above the corrector tolerance.
     precision : float
-        Weighted chord length of the final bracket, in units of ``p_scale``/``p2_scale``.
+        Weighted chord length of the final bracket, in units of ``p_scale``/``p2_scale``
+        (for a polished Bogdanov-Takens point: its last Newton correction).
     iterations : int
     message : str
+    located : bool (property)
+        ``status`` is ``"converged"`` or ``"limited"``: a usable location.
     """
 
     kind: str
@@ -152,6 +158,11 @@ class Codim2Point:
     precision: float
     iterations: int
     message: str = ""
+
+    @property
+    def located(self) -> bool:
+        """A usable location: status ``"converged"`` or ``"limited"`` (:data:`~railhunt.continuation.events.LOCATED`)."""
+        return self.status in LOCATED
 
 
 @dataclass(frozen=True, eq=False)
@@ -365,7 +376,8 @@ def hopf_curve(problem: Problem, hopf: HopfPoint, par2: str, settings: Codim2Set
     singular at a Bogdanov–Takens point itself: the sign change of ``omega`` only
     brackets it, and :func:`bogdanov_takens_point` then solves its regular defining
     system by Newton from the bracket (status ``"converged"`` to the corrector
-    tolerance; ``"guess"`` with the reason when that Newton fails).
+    tolerance; ``"limited"`` when that Newton stops at its noise floor above it;
+    ``"guess"`` with the reason when it fails).
     """
     if not hopf.converged:
         raise ValueError(f"the starting Hopf point is not converged (status {hopf.status!r})")
@@ -589,10 +601,12 @@ def _polish_bt(problem: Problem, par: str, par2: str, sp: Codim2Point, after: Cu
                f"10 times its size {bracket:.3g}: another point")
         return replace(sp, status="guess", message=why)
     precision = math.hypot(error / settings.p_scale, error / settings.p2_scale)
-    return replace(sp, value=float(pv[k1]), value2=float(pv[k2]), p=pv, x=x, status="converged", precision=precision,
-                   iterations=sp.iterations + res.iterations,
+    floor = res.status == "noise_floor"  # residual above tol: located as well as the evaluation noise allows
+    return replace(sp, value=float(pv[k1]), value2=float(pv[k2]), p=pv, x=x, status="limited" if floor else "converged",
+                   precision=precision, iterations=sp.iterations + res.iterations,
                    message=f"Newton on the Bogdanov-Takens system, {res.iterations} steps, residual "
-                           f"{res.residual_norm:.2g}")
+                           f"{res.residual_norm:.2g}" + (f" (noise floor, above tol {newton_settings.tol:.2g})"
+                                                         if floor else ""))
 
 
 # ---------------------------------------------------------------------------- fold curves

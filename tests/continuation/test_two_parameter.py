@@ -85,6 +85,21 @@ def test_bazykin_hopf_curve_turns_and_ends_at_the_bogdanov_takens_point(bt_point
     assert np.all(np.isfinite(c.l1)) and np.all(c.l1[:5] < 0)  # supercritical near delta = 0
 
 
+def test_bogdanov_takens_polish_stopped_at_the_newton_noise_floor_is_limited(bt_point):
+    # the same Bazykin curve with a tolerance below round-off (1e-17) and a noise floor: Newton on the
+    # Bogdanov-Takens system ends at residual ~3e-16 > tol, so the point is "limited", not "converged"
+    from railhunt.continuation.newton import NewtonSettings
+    P = bazykin()
+    alpha_h = min(np.roots([1.0, -0.99, 0.01]).real)
+    hp = solve_hopf(P, "alpha", P.params(alpha=alpha_h), [1 / (1 - alpha_h), 1.0], 1.0)
+    curve = CurveSettings(ds=0.01, ds_max=0.05, max_steps=400, tol=1e-17, floor_factor=1e4)
+    c = hopf_curve(P, hp, "delta", Codim2Settings(p_min=0, p_max=1, p2_min=-0.01, p2_max=1, curve=curve,
+                                                  newton=NewtonSettings(floor_factor=1e4, damping=False, step_tol=0.0)))
+    bt = c.special("bogdanov_takens")
+    assert len(bt) == 1 and bt[0].status == "limited" and "noise floor" in bt[0].message and bt[0].located
+    np.testing.assert_allclose([bt[0].value, bt[0].value2], bt_point[2:], atol=1e-10)
+
+
 def test_bazykin_hopf_curve_read_at_given_delta_equals_independent_hopf_solves():
     # readings are corrector solves at fixed delta, so they must equal an independent solve of f = 0, tr J = 0
     # at that delta (fsolve, a second method) to the corrector tolerance, not to an interpolation error
