@@ -46,13 +46,14 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from railhunt.analysis.vehicle_problem import VehicleSetup, vehicle_problem
+from railhunt.continuation.events import LOCATED
 from railhunt.continuation.integrators import IntegrationError, IntegratorSettings
 from railhunt.model.errors import InputError
 from railhunt.model.params import Params
 from railhunt.model.units import kmh_to_ms, ms_to_kmh
 
 __all__ = ["ContinuationStudySettings", "ContinuationResult", "study", "vehicle_for", "locate_vehicle_hopf",
-           "fold_speed", "fold_curve", "gyro_decomposition", "SYMBOLIC", "BRANCH_COLUMNS", "FLOWS"]
+           "fold_speed", "fold_curve", "gyro_decomposition", "status_text", "SYMBOLIC", "BRANCH_COLUMNS", "FLOWS"]
 
 #: the parameters made symbolic inputs of the compiled right-hand side
 SYMBOLIC = ("k_px", "c_sx")
@@ -328,6 +329,19 @@ def _fold_dicts(setup: VehicleSetup, branch: Any, flow: Any) -> list[dict[str, A
                     "x0": [float(v) for v in sp.x0]})
     return out
 
+def status_text(status: str, precision_kmh: float, precision: bool = True) -> str:
+    """A special point's status for messages and reports.
+
+    ``"limited"`` is spelt out, ``"limited by the integration error, +-0.02 km/h"``: located as well as
+    the integrator allows, with that error (:data:`railhunt.continuation.events.LOCATED`).  Other statuses
+    as they are, followed by ``", +-... km/h"`` when ``precision``.
+    """
+    bound = f"+-{precision_kmh:.2g} km/h"
+    if status == "limited":
+        return f"limited by the integration error, {bound}"
+    return f"{status}, {bound}" if precision else status
+
+
 def _hopf_dict(h: Any) -> dict[str, Any]:
     ok = bool(h.converged)
     return {"speed_kmh": ms_to_kmh(h.value) if ok else math.nan,
@@ -346,6 +360,8 @@ class ContinuationResult:
     ----------
     gyro : str
     status : {"ok", "no_fold", "fold_not_converged", "no_hopf", "start_failed"}
+        ``"ok"``: the lowest fold is located, its status (in ``folds``) ``"converged"`` or
+        ``"limited"`` (by the integration error, to its ``precision_kmh``).
     message : str
     hopf : dict
         ``speed_kmh``, ``frequency_hz``, ``first_lyapunov``, ``status``, ``crossing_speed`` (m/s).
@@ -444,11 +460,11 @@ def study(setup: VehicleSetup, settings: ContinuationStudySettings = Continuatio
     tr_err = [r["trivial_error"] for r in rows]
     if folds:
         low = min(folds, key=lambda f: f["speed_kmh"])
-        status = "ok" if low["status"] == "converged" else "fold_not_converged"
+        # "limited" (refined as far as the integration error allows) is a located fold too
+        status = "ok" if low["status"] in LOCATED else "fold_not_converged"
         v_n = low["speed_kmh"]
-        message = (f"fold of cycles at {low['speed_kmh']:.3f} km/h ({low['status']}, "
-                   f"+-{low['precision_kmh']:.2g} km/h), amplitude {low['amplitude_mm']:.3f} mm; branch "
-                   f"ended: {tb['message']}")
+        message = (f"fold of cycles at {low['speed_kmh']:.3f} km/h ({status_text(low['status'], low['precision_kmh'])}), "
+                   f"amplitude {low['amplitude_mm']:.3f} mm; branch ended: {tb['message']}")
     else:
         status, v_n = "no_fold", math.nan
         message = f"no fold of cycles on the branch; branch ended: {tb['message']}"

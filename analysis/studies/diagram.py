@@ -413,7 +413,8 @@ def study(setup: VehicleSetup, settings: DiagramSettings = DiagramSettings(), *,
                              elapsed_s=time.perf_counter() - t0, **common)
     fold = min(folds, key=lambda f: f["speed_kmh"])
     fold = {k: v for k, v in fold.items() if k != "x0"}
-    msg = (f"large-amplitude branch: fold at {fold['speed_kmh']:.2f} km/h ({fold['status']}, amplitude "
+    fold_status = small_study.status_text(fold["status"], fold["precision_kmh"], precision=False)
+    msg = (f"large-amplitude branch: fold at {fold['speed_kmh']:.2f} km/h ({fold_status}, amplitude "
            f"{fold['amplitude_mm']:.2f} mm); small branch: Hopf {hopf_kmh:.2f}, fold {common['small_fold_kmh']:.3f}, "
            f"Neimark-Sacker {common['neimark_sacker_kmh']:.1f} km/h")
     return DiagramResult(status="ok", message=msg, large_amplitude_fold_kmh=float(fold["speed_kmh"]),

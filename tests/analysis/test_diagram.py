@@ -111,7 +111,7 @@ def test_the_ramp_returns_to_rest_within_one_step_of_the_large_branch_fold(elast
     r = diagram.study(elastic_setup, settings)
     assert r.status == "ok", r.message
     v_fold = r.large_amplitude_fold_kmh
-    assert r.large_fold["status"] == "converged", r.large_fold
+    assert r.large_fold["status"] in ("converged", "limited"), r.large_fold  # events.LOCATED
     # the large branch is stable from its fold upwards and its fold is the lowest speed of flange hunting
     stable_large = [b for b in r.branches if b["kind"] == "large_amplitude" and b["stable"]]
     assert stable_large and min(b["speed_min_kmh"] for b in stable_large) == pytest.approx(v_fold, abs=1.0)

@@ -16,6 +16,7 @@ from railhunt.analysis.commands.bifurcation import continuation_run
 from railhunt.analysis.studies.continuation import (BRANCH_COLUMNS, ContinuationStudySettings, fold_speed,
                                                     locate_vehicle_hopf, vehicle_for)
 from railhunt.continuation import CompiledRK4Flow, FlowMap, IntegratorSettings
+from railhunt.continuation.events import LOCATED
 from railhunt.model.units import kmh_to_ms, ms_to_kmh
 
 
@@ -58,6 +59,15 @@ def test_fold_speed_nominal(fv):
     assert set(("nonlinear_critical_speed_kmh", "hopf_speed_kmh", "status")) <= set(r)
 
 
+def test_status_text_spells_out_limited():
+    from railhunt.analysis.studies.continuation import status_text
+
+    assert status_text("limited", 0.0123) == "limited by the integration error, +-0.012 km/h"
+    assert status_text("limited", 0.0123, precision=False) == "limited by the integration error, +-0.012 km/h"
+    assert status_text("converged", 0.0123) == "converged, +-0.012 km/h"
+    assert status_text("suspect", 0.5, precision=False) == "suspect"
+
+
 def test_short_branch_files_and_invariants(tmp_path, fv):
     """A branch to 330 km/h: CSV columns, true/false stability, trivial multiplier at 1, plot with overlay."""
     with open(tmp_path / "brute_force_branch.csv", "w", newline="") as fh:
@@ -67,7 +77,7 @@ def test_short_branch_files_and_invariants(tmp_path, fv):
         w.writerow([312, 1.2, "down", "periodic"])
     r = continuation_run(None, "none", ContinuationStudySettings(vmax_kmh=330.0), tmp_path)
     assert r["status"] == "ok", r["message"]
-    assert r["folds"] and all(f["status"] == "converged" for f in r["folds"])
+    assert r["folds"] and all(f["status"] in LOCATED for f in r["folds"])  # converged or limited
     with open(r["branch"], newline="") as fh:
         rows = list(csv.DictReader(fh))
     assert set(("speed_kmh", "period_s", "amplitude_mm", "stable", "max_multiplier")) <= set(rows[0])
