@@ -649,7 +649,8 @@ def _with_test_function_error(tr: _Tracer, kind: str, sp: SpecialPoint, a: Branc
     p_int = abs(fine_g - coarse_g) / slope
     if p_int <= sp.precision:
         return sp
-    note = f"precision widened to the integration error of the test function ({abs(fine_g - coarse_g):.2g})"
+    note = (f"precision widened to {p_int:.3g} by the integration error of the test function "
+            f"({abs(fine_g - coarse_g):.2g})")
     status = "limited" if sp.status == "converged" and p_int > tr.settings.event_p_tol else sp.status
     return replace(sp, precision=float(p_int), status=status, message="; ".join(m for m in (sp.message, note) if m))
 
