@@ -11,8 +11,10 @@ Prints (one run, wall-clock seconds; the machine may be shared, so compare the r
   the vehicle already built (median and min of R);
 * its parts, old and new way alternating in this process (best of R): the scan of
   ``max Re lambda`` one Jacobian and one eigenvalue call per speed vs chunked (mapped
-  Jacobians at the substituted reference state, stacked eigenvalues); l1's multilinear forms
-  one call per real evaluation vs one mapped call per form; the Hopf system's Jacobian as
+  Jacobians at the substituted reference state, stacked eigenvalues); l1 at the three states
+  of the study (the two one-sided nudges and the exact equilibrium) with its multilinear forms
+  one call per real evaluation vs ``first_lyapunov_at`` (shared evaluations, one mapped call
+  per stage for all three states); the Hopf system's Jacobian as
   CasADi's Jacobian of the whole system vs assembled from its blocks (build and one evaluation);
 * the paper's Table 2 (11 values of k_px x 2 gyro cases = 22 critical speeds with l1,
   including the two builds of the vehicle with symbolic k_px), unless ``--skip-table``.
@@ -79,6 +81,22 @@ def _complex_form_one_by_one(fun, x, p, *args) -> np.ndarray:
     return out
 
 
+def _first_lyapunov_one_by_one(problem, hp, x) -> float:
+    """l1 at state ``x`` before issue 14: five complex forms, one CasADi call per real evaluation (16 of B, 8 of C)."""
+    from railhunt.continuation.hopf import _multilinear_functions
+
+    b_fun, c_fun = _multilinear_functions(problem)
+    p, om, q, pa = hp.p, hp.omega, hp.q, hp.p_adjoint
+    a = problem.jac_x(x, p)
+    qb = q.conj()
+    h11 = np.linalg.solve(a, _complex_form_one_by_one(b_fun, x, p, q, qb).real)
+    h20 = np.linalg.solve(2j * om * np.eye(problem.n) - a, _complex_form_one_by_one(b_fun, x, p, q, q))
+    total = (np.vdot(pa, _complex_form_one_by_one(c_fun, x, p, q, q, qb))
+             - 2.0 * np.vdot(pa, _complex_form_one_by_one(b_fun, x, p, q, h11.astype(complex)))
+             + np.vdot(pa, _complex_form_one_by_one(b_fun, x, p, qb, h20)))
+    return float(total.real / (2.0 * om))
+
+
 def _full_hopf_jacobian(problem):
     """The Hopf system's Jacobian before issue 14: CasADi's Jacobian of the whole 3n+2 system."""
     import casadi as ca
@@ -112,18 +130,11 @@ def parts(repeat: int) -> dict[str, tuple[float, float]]:
     q = hp.q
     args = (hp.x, hp.p, q, q.conj())
     assert np.array_equal(hopf._complex_form(b_fun, *args), _complex_form_one_by_one(b_fun, *args))
-    new_form = hopf._complex_form
-
-    def l1_three_times(form) -> None:
-        hopf._complex_form = form
-        try:
-            linear.l1_robust(pr, hp)
-            hopf.first_lyapunov(pr, hp)
-        finally:
-            hopf._complex_form = new_form
-
-    out["l1 (3 evaluations)"] = (_best(lambda: l1_three_times(_complex_form_one_by_one), repeat),
-                                 _best(lambda: l1_three_times(new_form), repeat))
+    states = [hp.x + linear._L1_NUDGE, hp.x - linear._L1_NUDGE, hp.x]   # l1_robust's two sides and the exact one
+    old_l1 = [_first_lyapunov_one_by_one(pr, hp, x) for x in states]
+    assert list(hopf.first_lyapunov_at(pr, hp, states)) == old_l1, "the batched l1 must give the same numbers"
+    out["l1 (3 evaluations)"] = (_best(lambda: [_first_lyapunov_one_by_one(pr, hp, x) for x in states], repeat),
+                                 _best(lambda: hopf.first_lyapunov_at(pr, hp, states), repeat))
 
     t0 = time.perf_counter()
     full = _full_hopf_jacobian(pr)

@@ -51,7 +51,7 @@ from railhunt.continuation.jsonable import fields_json, json_ready
 from railhunt.continuation.newton import NewtonSettings, newton
 from railhunt.continuation.problem import Problem
 
-__all__ = ["HopfPoint", "HopfCurve", "hopf_system", "solve_hopf", "locate_hopf", "first_lyapunov",
+__all__ = ["HopfPoint", "HopfCurve", "hopf_system", "solve_hopf", "locate_hopf", "first_lyapunov", "first_lyapunov_at",
            "continue_hopf"]
 
 #: compiled augmented/multilinear Functions per right-hand side: they depend on ``rhs`` only,
@@ -496,19 +496,111 @@ def first_lyapunov(problem: Problem, hopf: HopfPoint) -> float:
     tools that normalise ``q`` differently (e.g. the "Re(c)/omega" textbook form with
     ``q = (1, -i)/2`` for ``z' = i omega z + sigma |z|^2 z``) differ by that factor too.
     """
+    return float(first_lyapunov_at(problem, hopf, [hopf.x])[0])
+
+
+def _combos(k: int) -> list[tuple[int, ...]]:
+    return list(itertools.product((0, 1), repeat=k))
+
+
+def first_lyapunov_at(problem: Problem, hopf: HopfPoint, states) -> np.ndarray:
+    """:func:`first_lyapunov` of ``hopf`` with its equilibrium replaced by each of ``states`` (k, n).
+
+    The same numbers as ``first_lyapunov(problem, replace(hopf, x=x))`` for each ``x``, bit for
+    bit: each complex multilinear form is summed from its ``2**k`` real evaluations exactly as
+    :func:`_complex_form` does, but the evaluations that differ only by the sign of an argument
+    (``conj q = a - i b`` against ``q = a + i b``) or that have a zero argument (the imaginary
+    part of the real ``h11``) are not repeated, and all states share one mapped call per stage:
+    one for ``df/dx``, one for ``B`` and ``C`` at ``(q, q)`` and ``(q, q, conj q)``, one for the
+    ``B`` terms with ``h11`` and ``h20`` (10 instead of 16 evaluations of ``B`` per state).
+    """
     b_fun, c_fun = _multilinear_functions(problem)
-    x, p, om = hopf.x, hopf.p, hopf.omega
+    xs = np.atleast_2d(np.asarray(states, dtype=float))
+    k, n = xs.shape
+    p, om = np.asarray(hopf.p, dtype=float), hopf.omega
     q, pa = hopf.q, hopf.p_adjoint
-    a = problem.jac_x(x, p)
-    qb = q.conj()
-    b_qqb = _complex_form(b_fun, x, p, q, qb).real  # real because B is real and symmetric
-    b_qq = _complex_form(b_fun, x, p, q, q)
-    c_qqqb = _complex_form(c_fun, x, p, q, q, qb)
-    h11 = np.linalg.solve(a, b_qqb)
-    h20 = np.linalg.solve(2j * om * np.eye(problem.n) - a, b_qq)
-    total = (np.vdot(pa, c_qqqb) - 2.0 * np.vdot(pa, _complex_form(b_fun, x, p, q, h11.astype(complex)))
-             + np.vdot(pa, _complex_form(b_fun, x, p, qb, h20)))
-    return float(total.real / (2.0 * om))
+    a, b = q.real, q.imag
+    zero = np.zeros(n)
+    jacs = np.asarray(_mapped_states(problem.jac_x_function, k, 2)(xs.T, p), dtype=float)
+    jacs = jacs.reshape(n, k, n).transpose(1, 0, 2) if k > 1 else jacs.reshape(1, n, n)
+
+    # stage 1: B(a|b, a|b) and C(a|b, a|b, a|b) at every state
+    b1 = [(a, a), (a, b), (b, a), (b, b)]
+    c1 = [(u, v, w) for u in (a, b) for v in (a, b) for w in (a, b)]
+    bv = _evaluate_forms(b_fun, xs, p, b1)
+    cv = _evaluate_forms(c_fun, xs, p, c1)
+
+    def b_at(s: int, i: int, j: int, sign: float = 1.0) -> np.ndarray:   # B(a|b, a|b) at state s
+        return sign * bv[s, 2 * i + j]
+
+    out = np.empty(k)
+    h11s, h20s = [], []
+    c_forms = []
+    for s in range(k):
+        # _complex_form(b_fun, x, p, q, conj q).real: arguments (a | b, a | -b)
+        b_qqb = _sum_form({c: b_at(s, c[0], c[1], -1.0 if c[1] else 1.0) for c in _combos(2)}).real
+        b_qq = _sum_form({c: b_at(s, c[0], c[1]) for c in _combos(2)})
+        c_forms.append(_sum_form({c: (-1.0 if c[2] else 1.0) * cv[s, 4 * c[0] + 2 * c[1] + c[2]]
+                                  for c in _combos(3)}))
+        h11s.append(np.linalg.solve(jacs[s], b_qqb))
+        h20s.append(np.linalg.solve(2j * om * np.eye(n) - jacs[s], b_qq))
+
+    # stage 2: B(q, h11) (h11 real: its imaginary half is zero) and B(conj q, h20)
+    pairs = []
+    for s in range(k):
+        h11, h20 = h11s[s], h20s[s]
+        pairs += [(a, h11), (b, h11), (a, h20.real), (a, h20.imag), (b, h20.real), (b, h20.imag)]
+    bv2 = _evaluate_forms(b_fun, np.repeat(xs, 6, axis=0), p, pairs, per_state=False)
+    for s in range(k):
+        e = bv2[6 * s:6 * s + 6]
+        b_q_h11 = _sum_form({(0, 0): e[0], (0, 1): zero, (1, 0): e[1], (1, 1): zero})
+        b_qb_h20 = _sum_form({(0, 0): e[2], (0, 1): e[3], (1, 0): -e[4], (1, 1): -e[5]})
+        total = (np.vdot(pa, c_forms[s]) - 2.0 * np.vdot(pa, b_q_h11) + np.vdot(pa, b_qb_h20))
+        out[s] = float(total.real / (2.0 * om))
+    return out
+
+
+def _sum_form(vals: dict) -> np.ndarray:
+    """``sum (1j ** sum(parts)) * vals[parts]`` in :func:`_complex_form`'s order (its arithmetic exactly)."""
+    first = next(iter(vals.values()))
+    out = np.zeros(first.size, dtype=complex)
+    for parts in _combos(len(next(iter(vals)))):
+        out += (1j ** sum(parts)) * vals[parts]
+    return out
+
+
+def _evaluate_forms(fun: ca.Function, xs: np.ndarray, p: np.ndarray, directions: list, per_state: bool = True
+                    ) -> np.ndarray:
+    """``fun(x, p, *d)`` for every state of ``xs`` and every tuple ``d`` of ``directions`` in one mapped call.
+
+    ``per_state``: each state with every tuple (result (k, len(directions), n)); otherwise the
+    i-th state with the i-th tuple (result (k, n)).
+    """
+    k, n = xs.shape
+    d = len(directions)
+    if per_state:
+        xcols = np.repeat(xs, d, axis=0).T
+        dirs = [np.tile(np.column_stack([t[i] for t in directions]), (1, k)) for i in range(len(directions[0]))]
+    else:
+        xcols = xs.T
+        dirs = [np.column_stack([t[i] for t in directions]) for i in range(len(directions[0]))]
+    cols = xcols.shape[1]
+    vals = np.asarray(_mapped_states(fun, cols, 2)(xcols, p, *dirs), dtype=float).reshape(n, cols).T
+    return vals.reshape(k, d, n) if per_state else vals
+
+
+#: ``fun.map(k)`` over every input but the parameter vector, per (Function, k)
+_STATE_MAPS: dict[tuple[int, int], tuple[ca.Function, ca.Function]] = {}
+
+
+def _mapped_states(fun: ca.Function, k: int, _n_fixed: int = 2) -> ca.Function:
+    """``fun`` mapped over k columns of every input except the second (the parameter vector, repeated)."""
+    if k == 1:
+        return fun
+    hit = _STATE_MAPS.get((id(fun), k))
+    if hit is None or hit[0] is not fun:  # the stored reference keeps id() from being reused
+        hit = _STATE_MAPS[(id(fun), k)] = (fun, fun.map(f"{fun.name()}_smap{k}", "serial", k, [1], []))
+    return hit[1]
 
 
 # ---------------------------------------------------------------------------- curve

@@ -34,6 +34,7 @@ from railhunt.analysis.modes import ModeShape, classify_mode
 from railhunt.analysis.vehicle_problem import VehicleSetup, vehicle_problem
 from railhunt.continuation import (EigenSweep, HopfPoint, Problem, continue_hopf, eigen_sweep, first_crossing,
                                    first_lyapunov, locate_hopf)
+from railhunt.continuation.hopf import first_lyapunov_at
 from railhunt.continuation.roots import brentq
 from railhunt.model.errors import InputError
 from railhunt.model.params import Params, load_params, with_params
@@ -107,9 +108,8 @@ def l1_robust(problem: Problem, hopf: HopfPoint) -> tuple[float, float, float]:
     -------
     (l1, l1_minus, l1_plus) : floats, as :func:`railhunt.continuation.first_lyapunov`.
     """
-    lp = first_lyapunov(problem, replace(hopf, x=hopf.x + _L1_NUDGE))
-    lm = first_lyapunov(problem, replace(hopf, x=hopf.x - _L1_NUDGE))
-    return 0.5 * (lp + lm), lm, lp
+    lp, lm = first_lyapunov_at(problem, hopf, [hopf.x + _L1_NUDGE, hopf.x - _L1_NUDGE])
+    return float(0.5 * (lp + lm)), float(lm), float(lp)
 
 
 #: Jacobians at the reference state as functions of p only, per right-hand side (see _jacobians_at_x0)
@@ -272,9 +272,11 @@ def _critical_on(setup: VehicleSetup, p: np.ndarray, speeds_kmh: np.ndarray, com
                                  f"[{ms_to_kmh(v_cross - half_width):.8g}, {ms_to_kmh(v_cross + half_width):.8g}] "
                                  f"km/h of the eigenvalue crossing; refine the sweep (--n, --vmin, --vmax)")
         if hp.converged and compute_l1:
-            l1, lm, lp = l1_robust(pr, hp)
-            out["l1_one_sided"] = [lm, lp]
-            out["l1_at_exact_equilibrium"] = first_lyapunov(pr, hp)
+            # l1_robust's two one-sided values and the value at the exact equilibrium, in one batch
+            lp, lm, l1_exact = first_lyapunov_at(pr, hp, [hp.x + _L1_NUDGE, hp.x - _L1_NUDGE, hp.x])
+            l1 = float(0.5 * (lp + lm))
+            out["l1_one_sided"] = [float(lm), float(lp)]
+            out["l1_at_exact_equilibrium"] = float(l1_exact)
             hp = replace(hp, l1=l1)
         out["hopf_status"] = hp.status
         out["hopf_message"] = hp.message

@@ -49,3 +49,36 @@ def test_mapped_multilinear_forms_equal_one_call_per_real_evaluation():
             real = [a.imag if k else a.real for a, k in zip(args, parts)]
             want += (1j ** sum(parts)) * np.asarray(fun(x, p, *real), dtype=float).reshape(-1)
         np.testing.assert_array_equal(_complex_form(fun, x, p, *args), want)
+
+
+def test_batched_first_lyapunov_equals_one_state_at_a_time():
+    """first_lyapunov_at (shared and sign-flipped evaluations, one mapped call per stage) is the old formula bit for bit."""
+    from dataclasses import replace
+
+    from railhunt.continuation.hopf import (_complex_form, _multilinear_functions, first_lyapunov_at,
+                                            solve_hopf)
+
+    prob = _lorenz_like()
+    rng = np.random.default_rng(7)
+    # any point, frequency and vectors will do for an identity of the arithmetic
+    hp = replace(solve_hopf(prob, "rho", prob.p0, rng.normal(size=3), 9.6, compute_l1=False),
+                 p=prob.p0, x=rng.normal(size=3), omega=2.5, q=rng.normal(size=3) + 1j * rng.normal(size=3),
+                 p_adjoint=rng.normal(size=3) + 1j * rng.normal(size=3))
+    b_fun, c_fun = _multilinear_functions(prob)
+
+    def l1_old(x):  # first_lyapunov before the batching: one complex form per term
+        p, om, q, pa = hp.p, hp.omega, hp.q, hp.p_adjoint
+        a = prob.jac_x(x, p)
+        qb = q.conj()
+        b_qqb = _complex_form(b_fun, x, p, q, qb).real
+        h11 = np.linalg.solve(a, b_qqb)
+        h20 = np.linalg.solve(2j * om * np.eye(prob.n) - a, _complex_form(b_fun, x, p, q, q))
+        total = (np.vdot(pa, _complex_form(c_fun, x, p, q, q, qb))
+                 - 2.0 * np.vdot(pa, _complex_form(b_fun, x, p, q, h11.astype(complex)))
+                 + np.vdot(pa, _complex_form(b_fun, x, p, qb, h20)))
+        return float(total.real / (2.0 * om))
+
+    states = [hp.x, hp.x + 1e-3, hp.x - np.array([0.1, 0.0, 0.2])]
+    want = [l1_old(x) for x in states]
+    assert list(first_lyapunov_at(prob, hp, states)) == want
+    assert [first_lyapunov_at(prob, replace(hp, x=x), [x])[0] for x in states] == want
