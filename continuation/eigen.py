@@ -254,6 +254,7 @@ def eigen_sweep(
     tie_weight: float = 0.1,
     settings: NewtonSettings = NewtonSettings(),
     jump_tol: float = 1e-6,
+    jacobians: np.ndarray | None = None,
 ) -> EigenSweep:
     """Eigenvalues of ``df/dx`` at equilibria along a sweep of parameter ``par``.
 
@@ -284,6 +285,10 @@ def eigen_sweep(
         ``max(jump_tol, |x_prediction - x_prev|)`` (max-norm, state units).  On a smooth
         branch the difference is second order in the step, so it is far below the
         first-order change; a jump onto another equilibrium is not.
+    jacobians : array (k, n, n), optional
+        ``df/dx`` at each value, already evaluated by the caller (e.g. a scan that computed
+        them in one batch), used instead of ``problem.jac_x``; only with ``x_eq`` None or an
+        array, and they must be the Jacobians at those states.
 
     Returns
     -------
@@ -302,6 +307,12 @@ def eigen_sweep(
     track = isinstance(x_eq, str)
     if track and x_eq != "track":
         raise ValueError(f"x_eq must be None, an array, a callable or 'track', got {x_eq!r}")
+    if jacobians is not None:
+        jacobians = np.asarray(jacobians, dtype=float)
+        if jacobians.shape != (k, n, n):
+            raise ValueError(f"jacobians must have shape ({k}, {n}, {n}), got {jacobians.shape}")
+        if track or callable(x_eq):
+            raise ValueError("jacobians can only be given with x_eq None or an array of states")
     if x_eq is None:
         xs_given = np.tile(problem.x0, (k, 1))
     elif track or callable(x_eq):
@@ -346,7 +357,7 @@ def eigen_sweep(
             x = np.asarray(x_eq(val), dtype=float).reshape(-1)  # type: ignore[operator]
         else:
             x = xs_given[i]
-        jac = problem.jac_x(x, pv)
+        jac = problem.jac_x(x, pv) if jacobians is None else jacobians[i]
         if not np.all(np.isfinite(jac)):
             bad = np.argwhere(~np.isfinite(jac))
             row_status[i] = "non_finite_jacobian"

@@ -403,19 +403,25 @@ def solve_hopf(
         message = f"converged to omega = {om:.3e} ~ 0 (Bogdanov-Takens point?); {res.message}"
 
     speed = float("nan")
+    u = None
     if converged:
         # d lambda / d alpha = u^H (dJ/dalpha_total) v / (u^H v), dJ/dalpha along the branch
-        # (x_alpha = -J^-1 f_alpha); the rows of dG below are d(J v)/d(x, alpha) exactly.
-        dg = jacobian(z)
-        x_alpha = -np.linalg.solve(jac, dg[:n, n])
-        d_jv = dg[n:2 * n, :n + 1] + 1j * dg[2 * n:3 * n, :n + 1]
+        # (x_alpha = -J^-1 f_alpha); d(J v)/d(x, alpha) are the blocks H(y, p, v) of dG/dz, and
+        # f_alpha its column alpha of the rows f (the numbers of the assembled dG/dz, without it)
+        _, j_a, h = _augmented_functions(problem, idx)
+        y = z[:n + 1]
+        f_alpha = np.asarray(j_a(y, pv), dtype=float)[:, n]
+        x_alpha = -np.linalg.solve(jac, f_alpha)
+        d_jv = np.asarray(h(y, pv, z[n + 2:2 * n + 2]), dtype=float) + 1j * np.asarray(h(y, pv, z[2 * n + 2:]),
+                                                                                       dtype=float)
         u = _left_null(jac, om)
         speed = float((np.vdot(u, d_jv @ np.append(x_alpha, 1.0)) / np.vdot(u, v)).real)
     if om < 0:  # the same Hopf point seen through the conjugate eigenvector
         om, v = -om, v.conj()
+        u = None
     if converged:
         q_h = _fix_phase(v)
-        pa = _left_null(jac, om)
+        pa = _left_null(jac, om) if u is None else u  # the same SVD when omega kept its sign
         pa = pa / np.conj(np.vdot(pa, q_h))
     else:
         q_h = v / np.linalg.norm(v) if np.all(np.isfinite(v)) and np.any(v) else np.full(n, np.nan + 0j)

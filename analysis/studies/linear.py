@@ -113,34 +113,34 @@ def l1_robust(problem: Problem, hopf: HopfPoint) -> tuple[float, float, float]:
 
 
 #: Jacobians at the reference state as functions of p only, per right-hand side (see _jacobians_at_x0)
-_JACOBIANS_AT_X0: dict[tuple[int, bytes], tuple[Any, Any, "_JacobianChunks"]] = {}
+_JACOBIANS_AT_X0: dict[tuple[int, bytes], tuple[Any, Any, "_JacobianChunks", "_JacobianChunks"]] = {}
 #: speeds per batched evaluation of the scan (a few more than needed past the crossing are cheap)
 _SCAN_CHUNK = 16
 
 
 class _JacobianChunks:
-    """Dense ``df/dx(x0, p)`` for up to ``_SCAN_CHUNK`` parameter vectors per call, written into numpy buffers.
+    """Dense ``df/dx(x0, p)`` for up to ``size`` parameter vectors per call, written into numpy buffers.
 
     One mapped call evaluated through CasADi's ``Function.buffer`` (inputs and outputs are
     numpy memory: no DM on the way; 3.6 instead of 5.8 ms per 16 vehicle Jacobians).
     """
 
-    def __init__(self, jac: Any, n: int, m: int) -> None:
-        self.n, self.m = n, m
-        self._p = np.zeros(m * _SCAN_CHUNK)             # column k: the parameter vector of point k
-        self._out = np.zeros(n * n * _SCAN_CHUNK)       # dense, column-major, point after point
-        self._buffer, self._evaluate = jac.map(_SCAN_CHUNK).buffer()
+    def __init__(self, jac: Any, n: int, m: int, size: int = _SCAN_CHUNK) -> None:
+        self.n, self.m, self.size = n, m, size
+        self._p = np.zeros(m * size)             # column k: the parameter vector of point k
+        self._out = np.zeros(n * n * size)       # dense, column-major, point after point
+        self._buffer, self._evaluate = (jac.map(size) if size > 1 else jac).buffer()
         self._buffer.set_arg(0, memoryview(self._p))
         self._buffer.set_res(0, memoryview(self._out))
 
     def __call__(self, p_columns: np.ndarray) -> np.ndarray:
-        """``df/dx`` (k, n, n) at the k <= ``_SCAN_CHUNK`` parameter vectors ``p_columns`` (m, k)."""
+        """``df/dx`` (k, n, n) at the k <= ``size`` parameter vectors ``p_columns`` (m, k)."""
         k = p_columns.shape[1]
-        p_all = self._p.reshape(self.m, _SCAN_CHUNK, order="F")
+        p_all = self._p.reshape(self.m, self.size, order="F")
         p_all[:, :k] = p_columns
         p_all[:, k:] = p_columns[:, -1:]                # unused points: the last one again
         self._evaluate()
-        return self._out.reshape(self.n, self.n, _SCAN_CHUNK, order="F")[:, :, :k].transpose(2, 0, 1).copy()
+        return self._out.reshape(self.n, self.n, self.size, order="F")[:, :, :k].transpose(2, 0, 1).copy()
 
 
 def _jacobians_at_x0(problem: Problem) -> tuple[Any, _JacobianChunks]:
@@ -159,15 +159,27 @@ def _jacobians_at_x0(problem: Problem) -> tuple[Any, _JacobianChunks]:
         x, p, _ = problem.symbols
         jac = ca.densify(ca.substitute(problem.jac_x_function(x, p), x, ca.DM(problem.x0)))
         fun = ca.Function("jac_x_at_x0", [p], [jac])
-        hit = _JACOBIANS_AT_X0[key] = (problem.rhs, fun, _JacobianChunks(fun, problem.n, problem.m))
+        hit = _JACOBIANS_AT_X0[key] = (problem.rhs, fun, _JacobianChunks(fun, problem.n, problem.m),
+                                       _JacobianChunks(fun, problem.n, problem.m, 1))
     return hit[1], hit[2]
+
+
+def _jacobian_at_x0(problem: Problem, p: np.ndarray) -> np.ndarray:
+    """``df/dx(x0, p)`` (n, n) by :func:`_jacobians_at_x0`'s Function, through numpy buffers (one point)."""
+    _jacobians_at_x0(problem)
+    return _JACOBIANS_AT_X0[(id(problem.rhs), problem.x0.tobytes())][3](p[:, None])[0]
 
 
 def _max_real(setup: VehicleSetup, p: np.ndarray, speed_ms: float) -> float:
     """Largest real part (1/s) of the eigenvalues of ``df/dx`` at the reference state and ``speed_ms`` (m/s)."""
     pv = p.copy()
     pv[0] = speed_ms
-    return float(np.max(np.linalg.eigvals(np.asarray(_jacobians_at_x0(setup.problem)[0](pv))).real))
+    return float(np.max(np.linalg.eigvals(_jacobian_at_x0(setup.problem, pv)).real))
+
+
+#: eigenvalue problems per stacked call of the scan: the scan stops after the crossing, so
+#: the last chunk's Jacobians past it are computed (cheap) but few of their eigenvalues
+_EIG_BATCH = 4
 
 
 def _scan_to_crossing(setup: VehicleSetup, p: np.ndarray, v_ms: np.ndarray) -> tuple[np.ndarray, int | None]:
@@ -176,27 +188,39 @@ def _scan_to_crossing(setup: VehicleSetup, p: np.ndarray, v_ms: np.ndarray) -> t
     The same values as :func:`_max_real` at each speed in turn, stopping after the first i with
     ``mr[i] < 0 <= mr[i + 1]`` (returned as ``i_up``; None without a crossing); evaluated
     ``_SCAN_CHUNK`` speeds at a time (one mapped Jacobian call into numpy buffers,
-    :class:`_JacobianChunks`, and one stacked eigenvalue call), which removes most of the
-    per-call overhead.
+    :class:`_JacobianChunks`) and ``_EIG_BATCH`` eigenvalue problems per stacked call, which
+    removes most of the per-call overhead.
     """
+    mr, i_up, _ = _scan_with_jacobians(setup, p, v_ms)
+    return mr, i_up
+
+
+def _scan_with_jacobians(setup: VehicleSetup, p: np.ndarray, v_ms: np.ndarray
+                         ) -> tuple[np.ndarray, int | None, dict[int, np.ndarray]]:
+    """:func:`_scan_to_crossing` and the Jacobians of its last two chunks by speed index (for the eigen sweep)."""
     chunks = _jacobians_at_x0(setup.problem)[1]
     mr: list[float] = []
+    kept: dict[int, np.ndarray] = {}
     for start in range(0, len(v_ms), _SCAN_CHUNK):
         speeds = v_ms[start:start + _SCAN_CHUNK]
         pv = np.repeat(p[:, None], len(speeds), axis=1)
         pv[0] = speeds
         mats = chunks(pv)
-        finite = np.array([np.all(np.isfinite(m)) for m in mats])
-        good = len(speeds) if finite.all() else int(np.argmin(finite))
-        # non-finite Jacobians are passed on one by one, so they fail exactly where the plain loop would
-        values = list(np.max(np.linalg.eigvals(mats[:good]).real, axis=1)) if good else []
-        values += [None] * (len(speeds) - good)
-        for k, value in enumerate(values):
-            mr.append(float(value) if value is not None else float(np.max(np.linalg.eigvals(mats[k]).real)))
-            i = len(mr) - 1
-            if i > 0 and mr[-2] < 0 <= mr[-1]:
-                return np.asarray(mr), i - 1
-    return np.asarray(mr), None
+        kept = {i: m for i, m in kept.items() if i >= start - _SCAN_CHUNK}
+        kept.update((start + k, m) for k, m in enumerate(mats))
+        for sub in range(0, len(speeds), _EIG_BATCH):
+            block = mats[sub:sub + _EIG_BATCH]
+            finite = np.isfinite(block).all(axis=(1, 2))
+            good = len(block) if finite.all() else int(np.argmin(finite))
+            # non-finite Jacobians are passed on one by one, so they fail exactly where the plain loop would
+            values = list(np.max(np.linalg.eigvals(block[:good]).real, axis=1)) if good else []
+            values += [None] * (len(block) - good)
+            for k, value in enumerate(values):
+                mr.append(float(value) if value is not None else float(np.max(np.linalg.eigvals(block[k]).real)))
+                i = len(mr) - 1
+                if i > 0 and mr[-2] < 0 <= mr[-1]:
+                    return np.asarray(mr), i - 1, kept
+    return np.asarray(mr), None, kept
 
 
 def _speed_grid(vmin_kmh: float, vmax_kmh: float, n: int | None = None, step_kmh: float | None = None) -> np.ndarray:
@@ -240,7 +264,7 @@ def _critical_on(setup: VehicleSetup, p: np.ndarray, speeds_kmh: np.ndarray, com
         out["scanned_to_kmh"] = float(speeds_kmh[-1])
         status0 = "always_unstable" if np.all(mr >= 0) else ("always_stable" if np.all(mr < 0) else "no_crossing")
     else:
-        mr, i_up = _scan_to_crossing(setup, p, v_ms)
+        mr, i_up, scan_jacobians = _scan_with_jacobians(setup, p, v_ms)
         out["scanned_to_kmh"] = float(speeds_kmh[len(mr) - 1])
         status0 = "always_unstable" if np.all(mr >= 0) else ("always_stable" if np.all(mr < 0) else "no_crossing")
     if i_up is None:
@@ -256,7 +280,15 @@ def _critical_on(setup: VehicleSetup, p: np.ndarray, speeds_kmh: np.ndarray, com
     # route 2: Newton on the augmented system from the coarse bracket's crossing
     if sweep is None:
         w = np.arange(max(i_up - 1, 0), min(i_up + 3, len(v_ms)))
-        sweep = eigen_sweep(pr, "speed", v_ms[w], p=p)
+        # the scan's Jacobians at these speeds where it has them (the same numbers as problem.jac_x)
+        jacs = [scan_jacobians.get(int(i)) for i in w]
+        missing = [k for k, j in enumerate(jacs) if j is None]
+        if missing:
+            pv = np.repeat(p[:, None], len(missing), axis=1)
+            pv[0] = v_ms[w[missing]]
+            for k, j in zip(missing, _jacobians_at_x0(pr)[1](pv)):
+                jacs[k] = j
+        sweep = eigen_sweep(pr, "speed", v_ms[w], p=p, jacobians=np.array(jacs))
     crossing = first_crossing(sweep)
     out["crossing_kind"] = crossing.kind
     hp: HopfPoint | None = None
