@@ -13,8 +13,9 @@ Prints (one run, wall-clock seconds; the machine may be shared, so compare the r
   ``max Re lambda`` one Jacobian and one eigenvalue call per speed vs chunked (mapped
   Jacobians at the substituted reference state, stacked eigenvalues); l1 at the three states
   of the study (the two one-sided nudges and the exact equilibrium) with its multilinear forms
-  one call per real evaluation vs ``first_lyapunov_at`` (shared evaluations, one mapped call
-  per stage for all three states); the Hopf system's Jacobian as
+  one call per real evaluation (16 of B and 8 of C per state) vs ``first_lyapunov_at`` (the
+  symmetric forms from two Functions, each one mapped call for all three states); the Hopf
+  system's Jacobian as
   CasADi's Jacobian of the whole system vs assembled from its blocks (build and one evaluation);
 * the paper's Table 2 (11 values of k_px x 2 gyro cases = 22 critical speeds with l1,
   including the two builds of the vehicle with symbolic k_px), unless ``--skip-table``.
@@ -132,7 +133,7 @@ def parts(repeat: int) -> dict[str, tuple[float, float]]:
     assert np.array_equal(hopf._complex_form(b_fun, *args), _complex_form_one_by_one(b_fun, *args))
     states = [hp.x + linear._L1_NUDGE, hp.x - linear._L1_NUDGE, hp.x]   # l1_robust's two sides and the exact one
     old_l1 = [_first_lyapunov_one_by_one(pr, hp, x) for x in states]
-    assert list(hopf.first_lyapunov_at(pr, hp, states)) == old_l1, "the batched l1 must give the same numbers"
+    assert np.allclose(hopf.first_lyapunov_at(pr, hp, states), old_l1, rtol=1e-10, atol=0), "l1 must not move"
     out["l1 (3 evaluations)"] = (_best(lambda: [_first_lyapunov_one_by_one(pr, hp, x) for x in states], repeat),
                                  _best(lambda: hopf.first_lyapunov_at(pr, hp, states), repeat))
 

@@ -505,101 +505,76 @@ def first_lyapunov(problem: Problem, hopf: HopfPoint) -> float:
     return float(first_lyapunov_at(problem, hopf, [hopf.x])[0])
 
 
-def _combos(k: int) -> list[tuple[int, ...]]:
-    return list(itertools.product((0, 1), repeat=k))
-
-
 def first_lyapunov_at(problem: Problem, hopf: HopfPoint, states) -> np.ndarray:
     """:func:`first_lyapunov` of ``hopf`` with its equilibrium replaced by each of ``states`` (k, n).
 
-    The same numbers as ``first_lyapunov(problem, replace(hopf, x=x))`` for each ``x``, bit for
-    bit: each complex multilinear form is summed from its ``2**k`` real evaluations exactly as
-    :func:`_complex_form` does, but the evaluations that differ only by the sign of an argument
-    (``conj q = a - i b`` against ``q = a + i b``) or that have a zero argument (the imaginary
-    part of the real ``h11``) are not repeated, and all states share one mapped call per stage:
-    one for ``df/dx``, one for ``B`` and ``C`` at ``(q, q)`` and ``(q, q, conj q)``, one for the
-    ``B`` terms with ``h11`` and ``h20`` (10 instead of 16 evaluations of ``B`` per state).
+    With ``q = a + i b`` and the symmetry of ``B`` and ``C``, the multilinear forms of the
+    formula come from two Functions of :func:`_lyapunov_functions`, each mapped over all states
+    in one call: ``B(a, a)``, ``B(b, b)``, ``B(a, b)`` and ``E(w) = C(a, a, w) + C(b, b, w)`` at
+    ``w = a, b`` (``C(q, q, conj q) = E(a) + i E(b)``; one derivative of ``B(a, a) + B(b, b)`` in
+    two directions), then ``B(a, .)`` and ``B(b, .)`` at ``h11``, ``Re h20``, ``Im h20``.  This is
+    about a quarter of the arithmetic of the 16 real evaluations of ``B`` and 8 of ``C`` of the
+    complex forms taken term by term (:func:`_complex_form`); the two agree to rounding (relative
+    1e-13 for the vehicle).
     """
-    b_fun, c_fun = _multilinear_functions(problem)
+    s1, s2 = _lyapunov_functions(problem)
     xs = np.atleast_2d(np.asarray(states, dtype=float))
     k, n = xs.shape
     p, om = np.asarray(hopf.p, dtype=float), hopf.omega
     q, pa = hopf.q, hopf.p_adjoint
-    a, b = q.real, q.imag
-    zero = np.zeros(n)
-    jacs = np.asarray(_mapped_states(problem.jac_x_function, k, 2)(xs.T, p), dtype=float)
-    jacs = jacs.reshape(n, k, n).transpose(1, 0, 2) if k > 1 else jacs.reshape(1, n, n)
-
-    # stage 1: B(a|b, a|b) and C(a|b, a|b, a|b) at every state
-    b1 = [(a, a), (a, b), (b, a), (b, b)]
-    c1 = [(u, v, w) for u in (a, b) for v in (a, b) for w in (a, b)]
-    bv = _evaluate_forms(b_fun, xs, p, b1)
-    cv = _evaluate_forms(c_fun, xs, p, c1)
-
-    def b_at(s: int, i: int, j: int, sign: float = 1.0) -> np.ndarray:   # B(a|b, a|b) at state s
-        return sign * bv[s, 2 * i + j]
-
+    a, b = np.tile(q.real[:, None], (1, k)), np.tile(q.imag[:, None], (1, k))
+    jacs = np.asarray(_mapped_states(problem.jac_x_function, k)(xs.T, p), dtype=float).reshape(n, k, n)
+    # stage 1, columns per state: B(a, a), B(b, b), B(a, b), E(a), E(b)
+    v1 = np.asarray(_mapped_states(s1, k)(xs.T, p, a, b), dtype=float).reshape(n, k, 5)
+    h = np.empty((n, k, 3))
+    c_qqqb = []
+    for s in range(k):
+        baa, bbb, bab, ea, eb = v1[:, s].T
+        h11 = np.linalg.solve(jacs[:, s], baa + bbb)                             # B(q, conj q) is real
+        h20 = np.linalg.solve(2j * om * np.eye(n) - jacs[:, s], (baa - bbb) + 2j * bab)  # B(q, q)
+        h[:, s] = np.column_stack([h11, h20.real, h20.imag])
+        c_qqqb.append(ea + 1j * eb)
+    # stage 2, columns per state: B(a, h11), B(a, Re h20), B(a, Im h20), the same with b
+    v2 = np.asarray(_mapped_states(s2, k)(xs.T, p, a, b, h.reshape(n, 3 * k)), dtype=float).reshape(n, k, 6)
     out = np.empty(k)
-    h11s, h20s = [], []
-    c_forms = []
     for s in range(k):
-        # _complex_form(b_fun, x, p, q, conj q).real: arguments (a | b, a | -b)
-        b_qqb = _sum_form({c: b_at(s, c[0], c[1], -1.0 if c[1] else 1.0) for c in _combos(2)}).real
-        b_qq = _sum_form({c: b_at(s, c[0], c[1]) for c in _combos(2)})
-        c_forms.append(_sum_form({c: (-1.0 if c[2] else 1.0) * cv[s, 4 * c[0] + 2 * c[1] + c[2]]
-                                  for c in _combos(3)}))
-        h11s.append(np.linalg.solve(jacs[s], b_qqb))
-        h20s.append(np.linalg.solve(2j * om * np.eye(n) - jacs[s], b_qq))
-
-    # stage 2: B(q, h11) (h11 real: its imaginary half is zero) and B(conj q, h20)
-    pairs = []
-    for s in range(k):
-        h11, h20 = h11s[s], h20s[s]
-        pairs += [(a, h11), (b, h11), (a, h20.real), (a, h20.imag), (b, h20.real), (b, h20.imag)]
-    bv2 = _evaluate_forms(b_fun, np.repeat(xs, 6, axis=0), p, pairs, per_state=False)
-    for s in range(k):
-        e = bv2[6 * s:6 * s + 6]
-        b_q_h11 = _sum_form({(0, 0): e[0], (0, 1): zero, (1, 0): e[1], (1, 1): zero})
-        b_qb_h20 = _sum_form({(0, 0): e[2], (0, 1): e[3], (1, 0): -e[4], (1, 1): -e[5]})
-        total = (np.vdot(pa, c_forms[s]) - 2.0 * np.vdot(pa, b_q_h11) + np.vdot(pa, b_qb_h20))
+        a_h11, a_hr, a_hi, b_h11, b_hr, b_hi = v2[:, s].T
+        b_q_h11 = a_h11 + 1j * b_h11                          # B(q, h11)
+        b_qb_h20 = (a_hr + b_hi) + 1j * (a_hi - b_hr)         # B(conj q, h20)
+        total = np.vdot(pa, c_qqqb[s]) - 2.0 * np.vdot(pa, b_q_h11) + np.vdot(pa, b_qb_h20)
         out[s] = float(total.real / (2.0 * om))
     return out
 
 
-def _sum_form(vals: dict) -> np.ndarray:
-    """``sum (1j ** sum(parts)) * vals[parts]`` in :func:`_complex_form`'s order (its arithmetic exactly)."""
-    first = next(iter(vals.values()))
-    out = np.zeros(first.size, dtype=complex)
-    for parts in _combos(len(next(iter(vals)))):
-        out += (1j ** sum(parts)) * vals[parts]
-    return out
+def _lyapunov_functions(problem: Problem) -> tuple[ca.Function, ca.Function]:
+    """The two stages of :func:`first_lyapunov_at` as Functions (built once per right-hand side).
 
-
-def _evaluate_forms(fun: ca.Function, xs: np.ndarray, p: np.ndarray, directions: list, per_state: bool = True
-                    ) -> np.ndarray:
-    """``fun(x, p, *d)`` for every state of ``xs`` and every tuple ``d`` of ``directions`` in one mapped call.
-
-    ``per_state``: each state with every tuple (result (k, len(directions), n)); otherwise the
-    i-th state with the i-th tuple (result (k, n)).
+    ``S1(x, p, a, b) -> [B(a, a), B(b, b), B(a, b), E(a), E(b)]`` (n, 5) with
+    ``E(w) = d/dx (B(a, a) + B(b, b)) w = C(a, a, w) + C(b, b, w)``, and
+    ``S2(x, p, a, b, H) -> [B(a, H), B(b, H)]`` (n, 6) for three directions ``H`` (n, 3); all
+    by nested forward derivatives (``jtimes``) of ``f``.
     """
-    k, n = xs.shape
-    d = len(directions)
-    if per_state:
-        xcols = np.repeat(xs, d, axis=0).T
-        dirs = [np.tile(np.column_stack([t[i] for t in directions]), (1, k)) for i in range(len(directions[0]))]
-    else:
-        xcols = xs.T
-        dirs = [np.column_stack([t[i] for t in directions]) for i in range(len(directions[0]))]
-    cols = xcols.shape[1]
-    vals = np.asarray(_mapped_states(fun, cols, 2)(xcols, p, *dirs), dtype=float).reshape(n, cols).T
-    return vals.reshape(k, d, n) if per_state else vals
+    cache = _cache(problem)
+    if "lyapunov" not in cache:
+        S = _sym_type(problem)
+        n, m = problem.n, problem.m
+        x, p = S.sym("x", n), S.sym("p", m)
+        a, b, hs = S.sym("a", n), S.sym("b", n), S.sym("h", n, 3)
+        f = problem.rhs(x, p)
+        ja, jb = ca.jtimes(f, x, a), ca.jtimes(f, x, b)
+        baa, bab, bbb = ca.jtimes(ja, x, a), ca.jtimes(ja, x, b), ca.jtimes(jb, x, b)
+        e = ca.jtimes(baa + bbb, x, ca.horzcat(a, b))
+        cache["lyapunov"] = (ca.Function("l1_stage1", [x, p, a, b], [ca.horzcat(baa, bbb, bab, e)]),
+                             ca.Function("l1_stage2", [x, p, a, b, hs],
+                                         [ca.horzcat(ca.jtimes(ja, x, hs), ca.jtimes(jb, x, hs))]))
+    return cache["lyapunov"]
 
 
 #: ``fun.map(k)`` over every input but the parameter vector, per (Function, k)
 _STATE_MAPS: dict[tuple[int, int], tuple[ca.Function, ca.Function]] = {}
 
 
-def _mapped_states(fun: ca.Function, k: int, _n_fixed: int = 2) -> ca.Function:
+def _mapped_states(fun: ca.Function, k: int) -> ca.Function:
     """``fun`` mapped over k columns of every input except the second (the parameter vector, repeated)."""
     if k == 1:
         return fun

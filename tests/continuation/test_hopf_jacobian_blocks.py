@@ -52,7 +52,7 @@ def test_mapped_multilinear_forms_equal_one_call_per_real_evaluation():
 
 
 def test_batched_first_lyapunov_equals_one_state_at_a_time():
-    """first_lyapunov_at (shared and sign-flipped evaluations, one mapped call per stage) is the old formula bit for bit."""
+    """first_lyapunov_at (symmetric forms, two mapped Functions for all states) is the term-by-term formula."""
     from dataclasses import replace
 
     from railhunt.continuation.hopf import (_complex_form, _multilinear_functions, first_lyapunov_at,
@@ -80,5 +80,6 @@ def test_batched_first_lyapunov_equals_one_state_at_a_time():
 
     states = [hp.x, hp.x + 1e-3, hp.x - np.array([0.1, 0.0, 0.2])]
     want = [l1_old(x) for x in states]
-    assert list(first_lyapunov_at(prob, hp, states)) == want
-    assert [first_lyapunov_at(prob, replace(hp, x=x), [x])[0] for x in states] == want
+    np.testing.assert_allclose(first_lyapunov_at(prob, hp, states), want, rtol=1e-12)
+    one_by_one = [first_lyapunov_at(prob, replace(hp, x=x), [x])[0] for x in states]
+    np.testing.assert_array_equal(one_by_one, first_lyapunov_at(prob, hp, states))  # the map changes nothing
