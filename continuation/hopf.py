@@ -177,6 +177,58 @@ def _sym_type(problem: Problem) -> type:
     return ca.SX if isinstance(problem.symbols[0], ca.SX) else ca.MX
 
 
+class _Buffered:
+    """A CasADi Function called on numpy arrays through ``Function.buffer``: dense numpy results, no DM.
+
+    The same evaluation (the same numbers) as ``np.asarray(fun(*args))`` for each output, without
+    the conversions to and from DM, which cost about as much as evaluating the small functions of
+    the Hopf system.  Inputs are dense; results are fresh arrays of each output's shape.
+    """
+
+    def __init__(self, fun: ca.Function) -> None:
+        self.fun = fun
+        self._args = [np.zeros(fun.nnz_in(i)) for i in range(fun.n_in())]
+        self._res = [np.zeros(fun.nnz_out(i)) for i in range(fun.n_out())]
+        for i in range(fun.n_in()):
+            if fun.nnz_in(i) != fun.numel_in(i):
+                raise ValueError(f"{fun.name()}: input {i} is sparse")
+        self._buffer, self._evaluate = fun.buffer()
+        for i, a in enumerate(self._args):
+            self._buffer.set_arg(i, memoryview(a))
+        for i, r in enumerate(self._res):
+            self._buffer.set_res(i, memoryview(r))
+        self._shapes = [fun.size_out(i) for i in range(fun.n_out())]
+        self._where = []
+        for i in range(fun.n_out()):
+            sp = fun.sparsity_out(i)
+            self._where.append(None if sp.is_dense() else sp.get_triplet())
+
+    def __call__(self, *args: np.ndarray) -> list[np.ndarray]:
+        for dst, a in zip(self._args, args):
+            dst[:] = np.asarray(a, dtype=float).reshape(-1, order="F")
+        self._evaluate()
+        out = []
+        for r, shape, where in zip(self._res, self._shapes, self._where):
+            if where is None:
+                out.append(r.reshape(shape, order="F").copy())
+            else:
+                dense = np.zeros(shape)
+                dense[where[0], where[1]] = r
+                out.append(dense)
+        return out
+
+
+#: _Buffered per Function (the stored Function keeps id() from being reused)
+_BUFFERED: dict[int, _Buffered] = {}
+
+
+def _buffered(fun: ca.Function) -> _Buffered:
+    hit = _BUFFERED.get(id(fun))
+    if hit is None or hit.fun is not fun:
+        hit = _BUFFERED[id(fun)] = _Buffered(fun)
+    return hit
+
+
 def _augmented_functions(problem: Problem, idx: int) -> tuple[ca.Function, ca.Function, ca.Function]:
     """Compiled pieces of the augmented Hopf system: ``G(z, p, w)`` and the blocks of ``dG/dz``.
 
@@ -215,6 +267,22 @@ def _augmented_functions(problem: Problem, idx: int) -> tuple[ca.Function, ca.Fu
     return cache[key]
 
 
+def _jv_direction(problem: Problem, idx: int) -> ca.Function:
+    """``D(y, p, V, t) = d(J V)/d(x, alpha) t`` (n, 2) for two vectors ``V`` (n, 2): the derivative of
+    the eigenvector rows of the Hopf system along the branch direction ``t`` (n + 1), as one forward
+    directional derivative of ``J v`` (about a seventh of the arithmetic of the two blocks H)."""
+    cache = _cache(problem)
+    key = ("jv_direction", idx)
+    if key not in cache:
+        S = _sym_type(problem)
+        n, m = problem.n, problem.m
+        y, pb, vs, t = S.sym("y", n + 1), S.sym("p", m), S.sym("V", n, 2), S.sym("t", n + 1)
+        fy = problem.rhs(y[:n], ca.vertcat(*[y[n] if k == idx else pb[k] for k in range(m)]))
+        jv = ca.jtimes(fy, y, ca.vertcat(vs, S.zeros(1, 2)))
+        cache[key] = ca.Function("hopf_dJv", [y, pb, vs, t], [ca.jtimes(jv, y, t)])
+    return cache[key]
+
+
 def _augmented_jacobian(j_a: ca.Function, h: ca.Function, z: np.ndarray, p: np.ndarray, w: np.ndarray) -> np.ndarray:
     """Dense ``dG/dz`` (3n+2, 3n+2) at ``z`` from the blocks of :func:`_augmented_functions`.
 
@@ -226,16 +294,17 @@ def _augmented_jacobian(j_a: ca.Function, h: ca.Function, z: np.ndarray, p: np.n
     n = (z.size - 2) // 3
     y, om = z[:n + 1], z[n + 1]
     vr, vi = z[n + 2:2 * n + 2], z[2 * n + 2:]
-    ja = j_a(y, p).full()
+    ja = _buffered(j_a)(y, p)[0]
     jac = ja[:, :n]
     eye = np.eye(n)
     out = np.zeros((3 * n + 2, 3 * n + 2))
     out[:n, :n + 1] = ja
-    out[n:2 * n, :n + 1] = h(y, p, vr).full()
+    h_b = _buffered(h)
+    out[n:2 * n, :n + 1] = h_b(y, p, vr)[0]
     out[n:2 * n, n + 1] = vi
     out[n:2 * n, n + 2:2 * n + 2] = jac
     out[n:2 * n, 2 * n + 2:] = om * eye
-    out[2 * n:3 * n, :n + 1] = h(y, p, vi).full()
+    out[2 * n:3 * n, :n + 1] = h_b(y, p, vi)[0]
     out[2 * n:3 * n, n + 1] = -vr
     out[2 * n:3 * n, n + 2:2 * n + 2] = -om * eye
     out[2 * n:3 * n, 2 * n + 2:] = jac
@@ -333,8 +402,10 @@ def hopf_system(problem: Problem, par: str, p: np.ndarray, w: np.ndarray):
     wv = np.asarray(w, dtype=complex).reshape(-1)
     wr = np.concatenate([wv.real, wv.imag])
 
+    g_b = _buffered(g_fun)
+
     def residual(z: np.ndarray) -> np.ndarray:
-        return np.asarray(g_fun(z, pv, wr), dtype=float).reshape(-1)
+        return g_b(z, pv, wr)[0].reshape(-1)
 
     def jacobian(z: np.ndarray) -> np.ndarray:
         return _augmented_jacobian(j_a, h, np.asarray(z, dtype=float).reshape(-1), pv, wr)
@@ -383,7 +454,7 @@ def solve_hopf(
     pv = np.asarray(p, dtype=float).reshape(-1).copy()
     x = np.asarray(x, dtype=float).reshape(-1)
     if q is None:
-        lam, vecs = np.linalg.eig(problem.jac_x(x, pv))
+        lam, vecs = np.linalg.eig(_buffered(problem.jac_x_function)(x, pv)[0])
         k = int(np.argmin(np.abs(lam - 1j * abs(omega))))
         q = vecs[:, k]
         omega = abs(lam[k].imag) if lam[k].imag != 0 else omega
@@ -397,7 +468,7 @@ def solve_hopf(
     x_h, om = z[:n], float(z[n + 1])
     v = z[n + 2:2 * n + 2] + 1j * z[2 * n + 2:]
     status, message, converged = res.status, res.message, res.converged
-    jac = problem.jac_x(x_h, pv) if np.all(np.isfinite(z)) else np.full((n, n), np.nan)
+    jac = _buffered(problem.jac_x_function)(x_h, pv)[0] if np.all(np.isfinite(z)) else np.full((n, n), np.nan)
     if converged and abs(om) <= 1e-8 * (1.0 + np.max(np.abs(jac))):
         status, converged = "zero_frequency", False
         message = f"converged to omega = {om:.3e} ~ 0 (Bogdanov-Takens point?); {res.message}"
@@ -406,16 +477,17 @@ def solve_hopf(
     u = None
     if converged:
         # d lambda / d alpha = u^H (dJ/dalpha_total) v / (u^H v), dJ/dalpha along the branch
-        # (x_alpha = -J^-1 f_alpha); d(J v)/d(x, alpha) are the blocks H(y, p, v) of dG/dz, and
-        # f_alpha its column alpha of the rows f (the numbers of the assembled dG/dz, without it)
-        _, j_a, h = _augmented_functions(problem, idx)
+        # (x_alpha = -J^-1 f_alpha)
+        # (f_alpha: column alpha of J_a; d(J v)/d(x, alpha) (x_alpha, 1): one directional derivative
+        # per v_re, v_im instead of the two full blocks H)
+        _, j_a, _ = _augmented_functions(problem, idx)
         y = z[:n + 1]
-        f_alpha = np.asarray(j_a(y, pv), dtype=float)[:, n]
+        f_alpha = _buffered(j_a)(y, pv)[0][:, n]
         x_alpha = -np.linalg.solve(jac, f_alpha)
-        d_jv = np.asarray(h(y, pv, z[n + 2:2 * n + 2]), dtype=float) + 1j * np.asarray(h(y, pv, z[2 * n + 2:]),
-                                                                                       dtype=float)
+        d_jv_t = _buffered(_jv_direction(problem, idx))(y, pv, np.column_stack([z[n + 2:2 * n + 2], z[2 * n + 2:]]),
+                                                         np.append(x_alpha, 1.0))[0]
         u = _left_null(jac, om)
-        speed = float((np.vdot(u, d_jv @ np.append(x_alpha, 1.0)) / np.vdot(u, v)).real)
+        speed = float((np.vdot(u, d_jv_t[:, 0] + 1j * d_jv_t[:, 1]) / np.vdot(u, v)).real)
     if om < 0:  # the same Hopf point seen through the conjugate eigenvector
         om, v = -om, v.conj()
         u = None
@@ -523,9 +595,9 @@ def first_lyapunov_at(problem: Problem, hopf: HopfPoint, states) -> np.ndarray:
     p, om = np.asarray(hopf.p, dtype=float), hopf.omega
     q, pa = hopf.q, hopf.p_adjoint
     a, b = np.tile(q.real[:, None], (1, k)), np.tile(q.imag[:, None], (1, k))
-    jacs = np.asarray(_mapped_states(problem.jac_x_function, k)(xs.T, p), dtype=float).reshape(n, k, n)
+    jacs = _buffered(_mapped_states(problem.jac_x_function, k))(xs.T, p)[0].reshape(n, k, n)
     # stage 1, columns per state: B(a, a), B(b, b), B(a, b), E(a), E(b)
-    v1 = np.asarray(_mapped_states(s1, k)(xs.T, p, a, b), dtype=float).reshape(n, k, 5)
+    v1 = _buffered(_mapped_states(s1, k))(xs.T, p, a, b)[0].reshape(n, k, 5)
     h = np.empty((n, k, 3))
     c_qqqb = []
     for s in range(k):
@@ -535,7 +607,7 @@ def first_lyapunov_at(problem: Problem, hopf: HopfPoint, states) -> np.ndarray:
         h[:, s] = np.column_stack([h11, h20.real, h20.imag])
         c_qqqb.append(ea + 1j * eb)
     # stage 2, columns per state: B(a, h11), B(a, Re h20), B(a, Im h20), the same with b
-    v2 = np.asarray(_mapped_states(s2, k)(xs.T, p, a, b, h.reshape(n, 3 * k)), dtype=float).reshape(n, k, 6)
+    v2 = _buffered(_mapped_states(s2, k))(xs.T, p, a, b, h.reshape(n, 3 * k))[0].reshape(n, k, 6)
     out = np.empty(k)
     for s in range(k):
         a_h11, a_hr, a_hi, b_h11, b_hr, b_hi = v2[:, s].T
