@@ -372,9 +372,26 @@ def critical_speed(params: Params | None = None, gyro: str = "both", *, vmin_kmh
     ``newton_minus_crossing_kmh``, ``bracket_kmh``, ``scanned_to_kmh``, ``gyro``.
     Speeds are NaN when there is no crossing in the range.
     """
-    setup = vehicle_problem(params, gyro, saturation=saturation)
+    setup = vehicle_problem(params if params is not None else _nominal_params(), gyro, saturation=saturation)
     grid = _speed_grid(vmin_kmh, vmax_kmh, step_kmh=step_kmh)
     return {**_public(_critical_on(setup, setup.problem.p0.copy(), grid, compute_l1)), "saturation": saturation}
+
+
+#: (text of the nominal parameter file, its Params): parsing the TOML costs about 0.5 ms a call
+_NOMINAL: list[tuple[str, Params]] = []
+
+
+def _nominal_params() -> Params:
+    """``load_params()``, parsed again only when the nominal file's text changed (Params are frozen)."""
+    from railhunt.model.params import nominal_params_path
+
+    try:
+        text = nominal_params_path().read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError):
+        return load_params()  # its own error
+    if not _NOMINAL or _NOMINAL[0][0] != text:
+        _NOMINAL[:] = [(text, load_params())]
+    return _NOMINAL[0][1]
 
 
 # ---------------------------------------------------------------------------- full study
