@@ -182,7 +182,9 @@ class _Buffered:
 
     The same evaluation (the same numbers) as ``np.asarray(fun(*args))`` for each output, without
     the conversions to and from DM, which cost about as much as evaluating the small functions of
-    the Hopf system.  Inputs are dense; results are fresh arrays of each output's shape.
+    the Hopf system.  Inputs are dense; results are fresh arrays of each output's shape.  One
+    set of buffers per Function: not for concurrent calls from several threads (railhunt's
+    parallel sweeps use processes).
     """
 
     def __init__(self, fun: ca.Function) -> None:
@@ -218,15 +220,24 @@ class _Buffered:
         return out
 
 
-#: _Buffered per Function (the stored Function keeps id() from being reused)
+#: _Buffered per Function (the stored Function keeps id() from being reused); at most
+#: _MAX_CACHED entries, the oldest dropped first, so that it does not keep every vehicle alive
 _BUFFERED: dict[int, _Buffered] = {}
+_MAX_CACHED = 64
 
 
 def _buffered(fun: ca.Function) -> _Buffered:
     hit = _BUFFERED.get(id(fun))
     if hit is None or hit.fun is not fun:
         hit = _BUFFERED[id(fun)] = _Buffered(fun)
+        _bound(_BUFFERED)
     return hit
+
+
+def _bound(cache: dict) -> None:
+    """Drop the oldest entries of ``cache`` beyond ``_MAX_CACHED``."""
+    while len(cache) > _MAX_CACHED:
+        cache.pop(next(iter(cache)))
 
 
 def _augmented_functions(problem: Problem, idx: int) -> tuple[ca.Function, ca.Function, ca.Function]:
@@ -653,6 +664,7 @@ def _mapped_states(fun: ca.Function, k: int) -> ca.Function:
     hit = _STATE_MAPS.get((id(fun), k))
     if hit is None or hit[0] is not fun:  # the stored reference keeps id() from being reused
         hit = _STATE_MAPS[(id(fun), k)] = (fun, fun.map(f"{fun.name()}_smap{k}", "serial", k, [1], []))
+        _bound(_STATE_MAPS)
     return hit[1]
 
 

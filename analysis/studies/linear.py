@@ -147,21 +147,67 @@ def _jacobians_at_x0(problem: Problem) -> tuple[Any, _JacobianChunks]:
     """CasADi Function ``p -> df/dx(x0, p)`` (dense) with the reference state substituted as constants,
     and its chunked evaluation.
 
-    CasADi folds the constant parts at construction, leaving 21873 instead of 38203 SX
-    instructions for the vehicle; the values are those of ``problem.jac_x(problem.x0, p)``
-    bit for bit (the same operations on the same numbers).
+    CasADi folds the constant parts at construction and :func:`_jacobian_function_at_x0`
+    merges common subexpressions, leaving 6502 instead of 38203 SX instructions for the
+    vehicle; the values are those of ``problem.jac_x(problem.x0, p)`` bit for bit (the same
+    operations on the same numbers).
     """
-    import casadi as ca
-
     key = (id(problem.rhs), problem.x0.tobytes())
     hit = _JACOBIANS_AT_X0.get(key)
     if hit is None or hit[0] is not problem.rhs:  # the stored reference keeps id() from being reused
-        x, p, _ = problem.symbols
-        jac = ca.densify(ca.substitute(problem.jac_x_function(x, p), x, ca.DM(problem.x0)))
-        fun = ca.Function("jac_x_at_x0", [p], [jac])
+        fun = _jacobian_function_at_x0(problem)
         hit = _JACOBIANS_AT_X0[key] = (problem.rhs, fun, _JacobianChunks(fun, problem.n, problem.m),
                                        _JacobianChunks(fun, problem.n, problem.m, 1))
     return hit[1], hit[2]
+
+
+#: bump when what :func:`_jacobian_function_at_x0` stores changes
+_JAC_X0_FORMAT = "jac-x0-1"
+
+
+def _jacobian_function_at_x0(problem: Problem) -> Any:
+    """The Function of :func:`_jacobians_at_x0`: built, common subexpressions eliminated, and kept on disk.
+
+    Substituting the reference state leaves the AD graph of ``df/dx`` with many identical
+    pieces (the contact tables' derivative calls with the same constant arguments and zero
+    seeds, 136 calls of the tables' MX functions for the vehicle); ``casadi.cse`` merges them,
+    6502 instead of 24213 SX instructions and 6 instead of 136 calls, the same numbers bit for bit
+    (identical expressions give identical values), about 4x faster.  The elimination costs about
+    0.35 s for the vehicle, so the Function is stored in the disk cache
+    (``railhunt.model.codegen.default_cache_dir()``, ``railhunt_jac_x0_<hash>.casadi``) under the
+    SHA-256 of the serialised right-hand side (the contact tables' data included), the reference
+    state, the CasADi version and ``_JAC_X0_FORMAT``; a new process loads it in about 10 ms.
+    """
+    import hashlib
+
+    import casadi as ca
+
+    from railhunt.model.codegen import default_cache_dir, load_function_bundle, save_function_bundle
+
+    x, p, _ = problem.symbols
+    if not isinstance(x, ca.SX):   # MX (e.g. an external rhs): no elimination, no disk copy
+        return ca.Function("jac_x_at_x0", [p], [ca.densify(ca.substitute(problem.jac_x_function(x, p), x,
+                                                                         ca.DM(problem.x0)))])
+    try:
+        h = hashlib.sha256(problem.rhs.serialize().encode("ascii"))
+    except RuntimeError:        # a Function CasADi cannot serialise: built in this process only
+        h = None
+    path = key = None
+    if h is not None:
+        h.update(b"\0" + problem.x0.tobytes() + b"\0" + f"{_JAC_X0_FORMAT} {ca.__version__}".encode())
+        key = h.hexdigest()[:24]
+        path = default_cache_dir() / f"railhunt_jac_x0_{key}.casadi"
+        stored = load_function_bundle(path, key)
+        if stored is not None and "jac_x_at_x0" in stored[0]:
+            return stored[0]["jac_x_at_x0"]
+    jac = ca.cse(ca.densify(ca.substitute(problem.jac_x_function(x, p), x, ca.DM(problem.x0))))
+    fun = ca.Function("jac_x_at_x0", [p], [jac])
+    if path is not None:
+        try:
+            save_function_bundle(path, {"jac_x_at_x0": fun}, key)
+        except OSError:  # a full or read-only disk only costs the elimination next time
+            pass
+    return fun
 
 
 def _jacobian_at_x0(problem: Problem, p: np.ndarray) -> np.ndarray:
