@@ -223,9 +223,10 @@ def _max_real(setup: VehicleSetup, p: np.ndarray, speed_ms: float) -> float:
     return float(np.max(np.linalg.eigvals(_jacobian_at_x0(setup.problem, pv)).real))
 
 
-#: eigenvalue problems per stacked call of the scan: the scan stops after the crossing, so
-#: the last chunk's Jacobians past it are computed (cheap) but few of their eigenvalues
-_EIG_BATCH = 4
+#: eigenvalue problems per stacked call of the scan: the scan stops after the crossing, so the
+#: last chunk's Jacobians past it are computed (cheap) but not their eigenvalues; stacking more
+#: saves nothing measurable per 52 x 52 problem (0.27 ms each) and wastes those past the crossing
+_EIG_BATCH = 1
 
 
 def _scan_to_crossing(setup: VehicleSetup, p: np.ndarray, v_ms: np.ndarray) -> tuple[np.ndarray, int | None]:
@@ -234,8 +235,8 @@ def _scan_to_crossing(setup: VehicleSetup, p: np.ndarray, v_ms: np.ndarray) -> t
     The same values as :func:`_max_real` at each speed in turn, stopping after the first i with
     ``mr[i] < 0 <= mr[i + 1]`` (returned as ``i_up``; None without a crossing); evaluated
     ``_SCAN_CHUNK`` speeds at a time (one mapped Jacobian call into numpy buffers,
-    :class:`_JacobianChunks`) and ``_EIG_BATCH`` eigenvalue problems per stacked call, which
-    removes most of the per-call overhead.
+    :class:`_JacobianChunks`, which removes most of their per-call overhead) and
+    ``_EIG_BATCH`` eigenvalue problems per call, so none past the crossing.
     """
     mr, i_up, _ = _scan_with_jacobians(setup, p, v_ms)
     return mr, i_up
