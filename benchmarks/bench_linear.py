@@ -11,7 +11,8 @@ Prints (one run, wall-clock seconds; the machine may be shared, so compare the r
   the vehicle already built (median and min of R);
 * its parts, old and new way alternating in this process (best of R): the scan of
   ``max Re lambda`` one Jacobian and one eigenvalue call per speed vs chunked (mapped
-  Jacobians at the substituted reference state, stacked eigenvalues); l1 at the three states
+  Jacobians at the substituted reference state with common subexpressions eliminated, into
+  numpy buffers; one eigenvalue call per speed up to the crossing); l1 at the three states
   of the study (the two one-sided nudges and the exact equilibrium) with its multilinear forms
   one call per real evaluation (16 of B and 8 of C per state) vs ``first_lyapunov_at`` (the
   symmetric forms from two Functions, each one mapped call for all three states); the Hopf
