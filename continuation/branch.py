@@ -445,6 +445,8 @@ class _Tracer:
         wx = np.concatenate([np.tile(1.0 / xs**2, N), [1.0 / ts**2]]) * method.theta / (N * n + 1)
         self.phase_scale = np.array(xs) if method.scaled_phase else None
         self.w = np.concatenate([wx, [(1.0 - method.theta) / method.p_scale**2]])
+        #: ``G_u`` (N n + 1, N n + 2) at the last accepted point (Newton-chord starts from it)
+        self.jacobian: np.ndarray | None = None
 
     def p_error(self, kind: str, A: np.ndarray, nodes: np.ndarray) -> float:
         """First-order error of an event's ``p`` from residual errors of size ``delta``.
@@ -514,17 +516,29 @@ class _Tracer:
         return t / self.norm(t)
 
     def correct(self, u_guess: np.ndarray, base_p: np.ndarray, normal: np.ndarray, anchor: np.ndarray,
-                phase: tuple[np.ndarray, float]) -> NewtonOutcome:
-        """Newton on ``G(u) = 0``, ``<normal, u - anchor>_W = 0``."""
+                phase: tuple[np.ndarray, float], reuse: bool = True) -> NewtonOutcome:
+        """Newton on ``G(u) = 0``, ``<normal, u - anchor>_W = 0``.
+
+        With Newton-chord shooting (``ShootingSettings.chord``) and ``reuse``, the Jacobian
+        ``G_u`` of the last accepted point (:attr:`jacobian`) starts the iteration, its
+        phase row replaced by ``phase``.
+        """
         wn = self.w * normal
+        fun = self.sys.equations(lambda u: self.params(base_p, u), phase, par=self.k,
+                                 extra=lambda u: (np.array([wn @ (u - anchor)]), wn[None, :]))
+        J0 = None
+        if reuse and self.settings.shooting.chord and self.jacobian is not None:
+            J0 = np.vstack([self.jacobian[:-1], np.concatenate([phase[0], np.zeros(2)]), wn])
+        return self.sys.solve(fun, u_guess, self.settings.max_corrector_iterations, J0)
 
-        def fun(u: np.ndarray):
-            ev = self.sys.evaluate(u[:-1], self.params(base_p, u), phase, par=self.k)
-            r = np.concatenate([ev.residual, [wn @ (u - anchor)]])
-            return r, np.vstack([ev.jac, wn]), ev
-
+    def easy(self, out: NewtonOutcome) -> bool:
+        """The corrector had an easy time, so the next step may grow: at most ``easy_iterations``
+        Newton steps, or, with Newton-chord, the kept Jacobian of the last point sufficed (none
+        evaluated before the one at the solution)."""
         s = self.settings
-        return newton_solve(fun, u_guess, s.shooting.tol, s.max_corrector_iterations)
+        if s.shooting.chord:
+            return out.refreshed == 0 and out.jacobians <= 1
+        return out.iterations <= s.easy_iterations
 
     def point(self, index: int, u: np.ndarray, base_p: np.ndarray, out: NewtonOutcome, t: np.ndarray,
               ds: float) -> BranchPoint:
@@ -745,6 +759,7 @@ def trace(problem: Problem, start: PeriodicOrbit | HopfStart | BranchStart,
         raise ValueError(f"start orbit does not converge with these shooting settings (status {out.status!r}): "
                          f"{hint + '; ' if hint else ''}{out.message}")
     u = out.u
+    tr.jacobian = out.jacobian[:-1]
     t = _initial_tangent(tr, out.jacobian[:-1])
     if origin is not None:
         # near the bifurcation the Jacobian has a second small singular value: orient (and
@@ -818,7 +833,8 @@ def trace(problem: Problem, start: PeriodicOrbit | HopfStart | BranchStart,
         specials.extend(found)
         points.append(pt)
         u, t = out.u, t_new
-        if out.iterations <= s.easy_iterations:
+        tr.jacobian = out.jacobian[:-1]
+        if tr.easy(out):
             ds = min(ds * s.grow, s.ds_max)
         if callback is not None and callback(step, pt):
             status, message = "callback", f"stopped by callback at step {step}"

@@ -2,10 +2,20 @@
 
 :func:`solve` takes ``evaluate(z) -> (F (N,), dF/dz, data)``, where ``dF/dz`` is an
 array (N, N) or a zero-argument callable returning it (evaluated only when a step is
-taken) and ``data`` is anything the caller wants back with the last iterate (e.g. the
-monodromy matrix of a shooting evaluation).  :func:`newton` is the same loop for a
+taken; it may return ``(dF/dz, data)`` to replace ``data`` with what the Jacobian's
+evaluation produced) and ``data`` is anything the caller wants back with the last iterate
+(e.g. the monodromy matrix of a shooting evaluation).  :func:`newton` is the same loop for a
 separate residual and Jacobian.  Equilibria, Hopf points, shooting and the
 pseudo-arclength correctors all use it.
+
+With ``NewtonSettings(chord=True)`` it is the Newton-chord method: the last Jacobian (or
+the caller's ``jacobian0``) is kept for further steps as long as each step reduces
+``max|F|`` at least by the factor ``chord_contraction``, and refreshed at the current
+iterate otherwise.  Worth it when a residual costs much less than its Jacobian (a shooting
+residual is one integration; its Jacobian integrates the variational equations as well:
+about 20 times the cost on the vehicle); convergence is then linear, with the rate the
+staleness of the Jacobian allows (Deuflhard, *Newton Methods for Nonlinear Problems*,
+Springer 2004, Sec. 2.1.4: simplified Newton).
 
 Stops, each with its own ``status``:
 
@@ -19,7 +29,8 @@ Stops, each with its own ``status``:
 * ``"integration_failed"``: ``evaluate`` raised
   :class:`~railhunt.continuation.integrators.IntegrationError`;
 * ``"diverged"``: ``max|F|`` grew above ``divergence_factor`` times its start value;
-* ``"max_iter"``, ``"singular_jacobian"``, ``"line_search_failed"``, ``"non_finite"``.
+* ``"max_iter"`` (also: more than ``max_jacobians`` Jacobian evaluations),
+  ``"singular_jacobian"``, ``"line_search_failed"``, ``"non_finite"``.
 
 Failure is reported through ``converged`` / ``status`` / ``message``; callers that
 prefer an exception call :meth:`NewtonResult.raise_if_failed`, which raises
@@ -75,6 +86,19 @@ class NewtonSettings:
         when ``F`` carries evaluation noise (integrated flow maps).
     divergence_factor : float
         Stop with ``"diverged"`` when ``max|F| > divergence_factor * max(|F(z0)|, tol)``.
+    chord : bool
+        Newton-chord (module docstring): keep the last Jacobian while it contracts the
+        residual by ``chord_contraction`` per step.  A step with a kept Jacobian that does
+        not reduce ``max|F|`` at all is discarded and retried with a fresh one.
+    chord_contraction : float, in (0, 1)
+        Largest ``max|F_new| / max|F|`` of a step with a kept Jacobian before it is refreshed.
+    max_jacobians : int or None
+        With ``chord``: at most this many Jacobian evaluations (the one at the solution,
+        see ``jacobian_at_solution``, not counted); None: no limit besides ``max_iter``.
+    jacobian_at_solution : bool
+        With a lazy Jacobian, evaluate it once more at the returned iterate, so that the
+        result's ``jacobian`` and ``data`` belong to the solution (a chord iteration usually
+        ends with a residual-only evaluation).
     """
 
     tol: float = 1e-10
@@ -84,6 +108,10 @@ class NewtonSettings:
     step_tol: float = 1e-13
     floor_factor: float = 0.0
     divergence_factor: float = math.inf
+    chord: bool = False
+    chord_contraction: float = 0.5
+    max_jacobians: int | None = None
+    jacobian_at_solution: bool = False
 
     def __post_init__(self) -> None:
         if not (isinstance(self.tol, (int, float)) and math.isfinite(self.tol) and self.tol > 0):
@@ -101,6 +129,15 @@ class NewtonSettings:
             raise ValueError(f"NewtonSettings.floor_factor must be 0 (off) or a finite float >= 1, got {self.floor_factor!r}")
         if not (isinstance(self.divergence_factor, (int, float)) and self.divergence_factor > 1):
             raise ValueError(f"NewtonSettings.divergence_factor must be > 1, got {self.divergence_factor!r}")
+        for name in ("chord", "jacobian_at_solution"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise ValueError(f"NewtonSettings.{name} must be True or False, got {getattr(self, name)!r}")
+        if not (isinstance(self.chord_contraction, (int, float)) and 0 < self.chord_contraction < 1):
+            raise ValueError(f"NewtonSettings.chord_contraction must be in (0, 1), got {self.chord_contraction!r}")
+        if self.max_jacobians is not None and (isinstance(self.max_jacobians, bool)
+                                               or not isinstance(self.max_jacobians, (int, np.integer))
+                                               or self.max_jacobians < 1):
+            raise ValueError(f"NewtonSettings.max_jacobians must be None or an int >= 1, got {self.max_jacobians!r}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -128,7 +165,14 @@ class NewtonResult:
         with a lazy Jacobian (a callable) it is the one of the last Newton step, taken at
         the iterate before ``z`` (None when no step was taken).
     data : object
-        The ``data`` that ``evaluate`` returned at ``z`` (None with :func:`newton`).
+        The ``data`` that ``evaluate`` returned at ``z`` (None with :func:`newton`), or the
+        data a lazy Jacobian returned with it.
+    jacobians : int
+        Jacobian evaluations (with a lazy Jacobian; equals ``iterations`` without ``chord``,
+        plus one with ``jacobian_at_solution``).
+    refreshed : int
+        Chord steps whose kept Jacobian was too stale and had to be evaluated anew (0
+        without ``chord``): a measure of how hard the correction was.
     """
 
     z: np.ndarray
@@ -140,6 +184,8 @@ class NewtonResult:
     history: np.ndarray
     jacobian: np.ndarray | None = None
     data: Any = None
+    jacobians: int = 0
+    refreshed: int = 0
 
     def raise_if_failed(self) -> "NewtonResult":
         """Return ``self`` if converged, else raise :class:`ConvergenceError`."""
@@ -179,7 +225,8 @@ def newton(
     return solve(lambda z: (residual(z), lambda: jacobian(z), None), z0, settings)
 
 
-def solve(evaluate: Evaluation, z0: np.ndarray, settings: NewtonSettings = NewtonSettings()) -> NewtonResult:
+def solve(evaluate: Evaluation, z0: np.ndarray, settings: NewtonSettings = NewtonSettings(),
+          jacobian0: np.ndarray | None = None) -> NewtonResult:
     """Solve ``F(z) = 0`` with ``evaluate(z) -> (F, dF/dz or a callable giving it, data)``.
 
     Parameters
@@ -189,6 +236,9 @@ def solve(evaluate: Evaluation, z0: np.ndarray, settings: NewtonSettings = Newto
     z0 : array (N,)
         Initial guess.
     settings : NewtonSettings
+    jacobian0 : array (N, N), optional
+        With ``settings.chord``: the Jacobian for the first steps (e.g. the one at the
+        previous point of a continuation), kept while it contracts the residual.
 
     Returns
     -------
@@ -197,12 +247,29 @@ def solve(evaluate: Evaluation, z0: np.ndarray, settings: NewtonSettings = Newto
     """
     z = np.array(z0, dtype=float).reshape(-1)
     history: list[float] = []
-    state: dict[str, Any] = {"jac": None, "data": None, "rn": math.inf, "last_computed": None}
+    state: dict[str, Any] = {"jac": None, "data": None, "rn": math.inf, "last_computed": None,
+                             "jacobians": 0, "refreshed": 0}
+    held = None if jacobian0 is None or not settings.chord else np.asarray(jacobian0, dtype=float)
+
+    def computed(jac: Any) -> np.ndarray:
+        """The Jacobian of the current iterate (evaluated when lazy); its data replaces ``data``."""
+        J = jac() if callable(jac) else jac
+        if isinstance(J, tuple):
+            J, state["data"] = J
+        J = np.asarray(J, dtype=float)
+        state["jac"] = state["last_computed"] = J
+        state["jacobians"] += 1
+        return J
 
     def done(status: str, message: str, k: int) -> NewtonResult:
+        if settings.jacobian_at_solution and callable(state["jac"]) and status in CONVERGED:
+            try:
+                computed(state["jac"])
+            except IntegrationError as err:
+                status, message = "integration_failed", f"the Jacobian at the solution: {err}"
         jac = state["jac"] if not callable(state["jac"]) else state["last_computed"]
         return NewtonResult(z.copy(), status in CONVERGED, status, message, k, state["rn"],
-                            np.asarray(history, float), jac, state["data"])
+                            np.asarray(history, float), jac, state["data"], state["jacobians"], state["refreshed"])
 
     def evaluated(zz: np.ndarray) -> tuple[np.ndarray, Any, Any, float]:
         r, jac, data = evaluate(zz)
@@ -224,8 +291,17 @@ def solve(evaluate: Evaluation, z0: np.ndarray, settings: NewtonSettings = Newto
         return done("converged", f"|F| = {rn:.3e} <= tol at the initial guess", 0)
 
     for k in range(1, settings.max_iter + 1):
-        J = np.asarray(jac() if callable(jac) else jac, dtype=float)
-        state["jac"] = state["last_computed"] = J
+        fresh = held is None
+        if fresh:
+            if settings.max_jacobians is not None and state["jacobians"] >= settings.max_jacobians:
+                return done("max_iter", f"|F| = {rn:.3e} > tol = {settings.tol:g} after {settings.max_jacobians} "
+                                        f"Jacobian evaluations", k - 1)
+            try:
+                J = computed(jac)
+            except IntegrationError as err:
+                return done("integration_failed", f"the Jacobian at iteration {k}: {err}", k - 1)
+        else:
+            J = held
         if J.shape != (z.size, z.size):
             raise ValueError(f"jacobian returned shape {J.shape}, expected {(z.size, z.size)}")
         if not np.all(np.isfinite(J)):
@@ -237,16 +313,17 @@ def solve(evaluate: Evaluation, z0: np.ndarray, settings: NewtonSettings = Newto
         if not np.all(np.isfinite(dz)):
             return done("singular_jacobian", f"Newton step is not finite at iteration {k}", k - 1)
 
+        search = settings.damping and fresh  # a kept chord Jacobian that fails is refreshed, not line-searched
         lam = 1.0
         while True:
             z_try = z + lam * dz
             try:
                 r_try, jac_try, data_try, rn_try = evaluated(z_try)
             except IntegrationError as err:
-                if not settings.damping:
+                if not search and fresh:
                     return done("integration_failed", f"step {k}: {err}", k - 1)
                 r_try, jac_try, data_try, rn_try = None, None, None, math.inf
-            if not settings.damping:
+            if not search:
                 break
             if np.isfinite(rn_try) and rn_try <= (1.0 - _ARMIJO * lam) * rn:
                 break
@@ -255,6 +332,16 @@ def solve(evaluate: Evaluation, z0: np.ndarray, settings: NewtonSettings = Newto
                 return done("line_search_failed",
                             f"no decrease of |F| = {rn:.3e} with steps down to {settings.min_step:g} at iteration {k}",
                             k - 1)
+        if settings.chord:
+            if not fresh and not (rn_try < rn):
+                held = None  # the kept Jacobian is too stale to make progress: retry from z with a fresh one
+                state["refreshed"] += 1
+                continue
+            if not rn_try <= settings.chord_contraction * rn:
+                state["refreshed"] += 0 if fresh else 1
+                held = None
+            else:
+                held = J
         small_step = lam == 1.0 and _norm(dz) <= settings.step_tol * (1.0 + _norm(z))
         previous = rn
         z, r, jac, data, rn = z_try, r_try, jac_try, data_try, rn_try
@@ -264,7 +351,8 @@ def solve(evaluate: Evaluation, z0: np.ndarray, settings: NewtonSettings = Newto
             return done("non_finite", f"residual is not finite after step {k}", k)
         if rn <= settings.tol:
             return done("converged", f"|F| = {rn:.3e} <= tol = {settings.tol:g} after {k} steps", k)
-        if lam == 1.0 and settings.floor_factor > 0 and rn <= settings.floor_factor * settings.tol and rn > 0.5 * previous:
+        if (fresh and lam == 1.0 and settings.floor_factor > 0 and rn <= settings.floor_factor * settings.tol
+                and rn > 0.5 * previous):
             return done("noise_floor",
                         f"|F| = {rn:.3e} stopped falling above tol = {settings.tol:g} (from {previous:.3e}): "
                         f"the evaluation noise, e.g. the integration error, limits the tolerance", k)

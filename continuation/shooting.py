@@ -57,6 +57,16 @@ class ShootingSettings:
         :class:`~railhunt.continuation.integrators.FlowMap` interface (``__call__``,
         ``jacobian``, ``sample``, ``settings``) for the same ODE, e.g. a
         :class:`~railhunt.continuation.integrators.CompiledRK4Flow`.
+    chord : bool
+        Newton-chord corrections (:mod:`railhunt.continuation.newton`): residuals are
+        integrated without sensitivities and the Jacobian of the previous point (in a
+        continuation) or of the first iterate is kept while it contracts the residual by
+        ``chord_contraction`` per step.  ``max_iterations`` then limits the Jacobian
+        evaluations and ``4 max_iterations`` the steps.  Pays off when the sensitivities
+        dominate the cost (a compiled RK4 flow of the vehicle: a residual costs about 1/20
+        of a Jacobian); the solution and its monodromy matrix are the same.
+    chord_contraction : float, in (0, 1)
+        Largest residual ratio per chord step before the Jacobian is refreshed.
     """
 
     segments: int = 1
@@ -65,8 +75,14 @@ class ShootingSettings:
     max_iterations: int = 10
     integrator: IntegratorSettings = field(default_factory=IntegratorSettings)
     flow: Any = None
+    chord: bool = False
+    chord_contraction: float = 0.3
 
     def __post_init__(self) -> None:
+        if not isinstance(self.chord, (bool, np.bool_)):
+            raise ValueError(f"chord must be True or False, got {self.chord!r}")
+        if not (isinstance(self.chord_contraction, (int, float)) and 0 < self.chord_contraction < 1):
+            raise ValueError(f"chord_contraction must be in (0, 1), got {self.chord_contraction!r}")
         if self.flow is not None:
             missing = [a for a in ("__call__", "jacobian", "sample", "settings") if not hasattr(self.flow, a)]
             if missing:
@@ -157,13 +173,22 @@ class NewtonOutcome:
     message: str
     jacobian: np.ndarray | None
     data: object
+    jacobians: int = 0
+    refreshed: int = 0
 
 
-def newton_solve(fun: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, object]],
+def newton_solve(fun: Callable[[np.ndarray], tuple[np.ndarray, Any, object]],
                  u0: np.ndarray, tol: float, max_iterations: int,
-                 floor_factor: float = 100.0) -> NewtonOutcome:
+                 floor_factor: float = 100.0, chord: float | None = None,
+                 jacobian0: np.ndarray | None = None) -> NewtonOutcome:
     """Newton's method for ``r(u) = 0`` with ``fun(u) -> (r, dr/du, data)``: the one loop of
     :func:`railhunt.continuation.newton.solve`, undamped, with its noise-floor stop.
+
+    With ``chord`` (the contraction factor, see :class:`ShootingSettings`) it is the
+    Newton-chord method: ``fun`` returns ``(r, lazy, None)`` with ``lazy() -> (dr/du,
+    data)``, ``jacobian0`` (optional) serves the first steps, ``max_iterations`` limits the
+    Jacobian evaluations and ``4 max_iterations`` the steps, and the Jacobian and data of
+    the solution are evaluated once at the end.
 
     Converged when ``max|r| <= tol`` (status ``"converged"``), or with status
     ``"noise_floor"`` when ``max|r| <= floor_factor * tol`` and the residual stopped
@@ -173,12 +198,17 @@ def newton_solve(fun: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, objec
     ``"integration_failed"``.  ``iterations`` counts linear solves.  ``message`` is empty
     for a plain convergence and explains every other stop.
     """
-    settings = NewtonSettings(tol=tol, max_iter=max_iterations, damping=False, step_tol=0.0,
-                              floor_factor=floor_factor, divergence_factor=1e4)
-    res = solve(fun, u0, settings)
+    if chord is None:
+        settings = NewtonSettings(tol=tol, max_iter=max_iterations, damping=False, step_tol=0.0,
+                                  floor_factor=floor_factor, divergence_factor=1e4)
+    else:
+        settings = NewtonSettings(tol=tol, max_iter=4 * max_iterations, damping=False, step_tol=0.0,
+                                  floor_factor=floor_factor, divergence_factor=1e4, chord=True,
+                                  chord_contraction=chord, max_jacobians=max_iterations, jacobian_at_solution=True)
+    res = solve(fun, u0, settings, jacobian0)
     message = "" if res.status == "converged" else res.message
     return NewtonOutcome(res.z, res.residual_norm, res.iterations, res.converged, res.status, message,
-                         res.jacobian, res.data)
+                         res.jacobian, res.data, res.jacobians, res.refreshed)
 
 
 @dataclass(frozen=True)
@@ -292,6 +322,63 @@ class ShootingSystem:
             M = Mi @ M
         return _Eval(R, J, Ms, M)
 
+    def residual(self, u: np.ndarray, p: np.ndarray, phase: tuple[np.ndarray, float]) -> np.ndarray:
+        """The residual of :meth:`evaluate` alone: one integration per segment, no sensitivities."""
+        n, N = self.n, self.N
+        nodes, T = self.unpack(u)
+        if not (T > 0):
+            raise IntegrationError(f"the period became non-positive (T={T:.6g} s)")
+        R = np.empty(N * n + 1)
+        for i in range(N):
+            R[i * n:(i + 1) * n] = self.flow(nodes[i], T / N, p) - nodes[(i + 1) % N]
+        c, off = phase
+        R[-1] = c @ u[: N * n] - off
+        return R
+
+    def equations(self, p: np.ndarray, phase: tuple[np.ndarray, float], extra: Callable | None = None,
+                  par: int | None = None) -> Callable[[np.ndarray], tuple[np.ndarray, Any, Any]]:
+        """``fun(u) -> (r, dr/du, _Eval)`` for :func:`newton_solve`, lazy when ``settings.chord``.
+
+        Parameters
+        ----------
+        p : array (m,) or callable ``u -> p``
+            Parameters, or how they follow from the unknowns (continuation).
+        phase : (array (N n,), float)
+        extra : callable ``u -> (rows (k,), row Jacobians (k, len(u)))``, optional
+            Equations appended to the shooting equations (e.g. the pseudo-arclength condition).
+        par : int, optional
+            Free parameter: ``u`` ends with it and the Jacobian gets its column.
+        """
+        size = self.size
+
+        def params(u: np.ndarray) -> np.ndarray:
+            return p(u) if callable(p) else p
+
+        def full(u: np.ndarray) -> tuple[np.ndarray, _Eval]:
+            ev = self.evaluate(u[:size], params(u), phase, par=par)
+            if extra is None:
+                return ev.jac, ev
+            return np.vstack([ev.jac, extra(u)[1]]), ev
+
+        def with_extra(u: np.ndarray, r: np.ndarray) -> np.ndarray:
+            return r if extra is None else np.concatenate([r, extra(u)[0]])
+
+        if self.settings.chord:
+            def fun(u: np.ndarray):
+                return with_extra(u, self.residual(u[:size], params(u), phase)), (lambda: full(u)), None
+        else:
+            def fun(u: np.ndarray):
+                J, ev = full(u)
+                return with_extra(u, ev.residual), J, ev
+        return fun
+
+    def solve(self, fun: Callable, u0: np.ndarray, max_iterations: int,
+              jacobian0: np.ndarray | None = None) -> NewtonOutcome:
+        """:func:`newton_solve` of ``fun`` (from :meth:`equations`) with these settings' tolerance and chord."""
+        s = self.settings
+        return newton_solve(fun, u0, s.tol, max_iterations, chord=s.chord_contraction if s.chord else None,
+                            jacobian0=jacobian0)
+
     def rk4_stability(self, nodes: np.ndarray, period: float, p: np.ndarray) -> float:
         """``h |lambda|_max`` of an explicit RK4 flow at ``nodes`` (nan for other integrators).
 
@@ -368,12 +455,7 @@ def find_periodic_orbit(problem: Problem, x0: np.ndarray, period: float, p: np.n
         out = NewtonOutcome(np.zeros(sysm.size), np.inf, 0, False, "integration_failed", str(err), None, None)
         return sysm.make_orbit(sysm.pack(np.tile(np.asarray(x0, float), (sysm.N, 1)), period), p, out)
     phase = sysm.phase_row(guess, p)
-
-    def fun(u: np.ndarray):
-        ev = sysm.evaluate(u, p, phase)
-        return ev.residual, ev.jac, ev
-
-    out = newton_solve(fun, sysm.pack(guess, period), settings.tol, settings.max_iterations)
+    out = sysm.solve(sysm.equations(p, phase), sysm.pack(guess, period), settings.max_iterations)
     if not out.converged:
         hint = sysm.rk4_hint(guess, period, p)
         if hint:

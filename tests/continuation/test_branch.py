@@ -210,3 +210,24 @@ def test_neimark_sacker_on_a_constructed_torus_bifurcation():
     np.testing.assert_allclose(np.abs(pair), 1.0, atol=1e-8)
     np.testing.assert_allclose(np.sort(np.abs(np.angle(pair))), [TWO_PI * w] * 2, atol=1e-7)
     assert not br.special("period_doubling") and not br.special("fold")
+
+
+def test_newton_chord_corrector_traces_the_same_branch():
+    # the same subcritical normal form with Newton-chord correctors (ShootingSettings(chord=True)): the kept
+    # Jacobian changes the iteration, not the solutions; radii on both branches and the fold at mu = -1/4
+    # against the closed form, as test_radius_and_stability_on_both_branches and the fold test do
+    from dataclasses import replace
+    P = subcritical()
+    settings = replace(SETTINGS, shooting=replace(SETTINGS.shooting, chord=True))
+    br = trace(P, start_from_hopf(P, hopf_at_origin(2.0), amplitude=0.1), settings=settings)
+    assert br.status == "p_bound"
+    folds = br.special("fold")
+    assert len(folds) == 1 and abs(folds[0].p + 0.25) <= folds[0].precision < 1e-8
+    ifold = folds[0].index
+    mu, r2 = br.p, np.sum(br.x0**2, axis=1)
+    away = 1 + 4 * mu > 1e-3
+    np.testing.assert_allclose(r2[:ifold][away[:ifold]], ((1 - np.sqrt(1 + 4 * mu)) / 2)[:ifold][away[:ifold]],
+                               atol=1e-8)
+    np.testing.assert_allclose(r2[ifold:][away[ifold:]], ((1 + np.sqrt(1 + 4 * mu)) / 2)[ifold:][away[ifold:]],
+                               atol=1e-8)
+    assert not br.stable[:ifold].any() and br.stable[ifold:].all()

@@ -118,3 +118,43 @@ def test_integration_failure_and_divergence_are_statuses():
     grow = solve(lambda z: (np.cbrt(z), np.array([[np.abs(z[0]) ** (-2 / 3) / 3]]), None), np.array([1.0]),
                  NewtonSettings(damping=False, divergence_factor=10.0, max_iter=50))
     assert grow.status == "diverged" and not grow.converged and grow.iterations == 10
+
+
+def test_chord_reaches_the_same_root_with_fewer_jacobians():
+    # circle x^2 + y^2 = 4 meets the line y = x at (sqrt2, sqrt2).  Newton-chord keeps the first Jacobian
+    # while it contracts the residual (Deuflhard 2004, Sec. 2.1.4: the simplified Newton method converges
+    # linearly with a rate O(|z0 - z*|)), so from a near guess it needs one Jacobian for several steps.
+    calls = {"jac": 0}
+
+    def evaluate(z):
+        def jac():
+            calls["jac"] += 1
+            return np.array([[2 * z[0], 2 * z[1]], [-1.0, 1.0]]), ("at", z.copy())
+        return np.array([z[0] ** 2 + z[1] ** 2 - 4.0, z[1] - z[0]]), jac, None
+
+    from railhunt.continuation.newton import solve
+    root = math.sqrt(2.0)
+    chord = NewtonSettings(tol=1e-13, damping=False, chord=True, chord_contraction=0.3, jacobian_at_solution=True)
+    res = solve(evaluate, np.array([1.45, 1.40]), chord)
+    assert res.converged
+    np.testing.assert_allclose(res.z, [root, root], atol=1e-13)
+    # linear, not quadratic: more steps than Jacobians; the last Jacobian (and its data) is at the solution
+    assert res.jacobians == calls["jac"] and res.jacobians < res.iterations
+    np.testing.assert_allclose(res.jacobian, [[2 * root, 2 * root], [-1.0, 1.0]], atol=1e-12)
+    assert res.data[0] == "at" and np.array_equal(res.data[1], res.z)
+    # a contraction of at most 0.3 per kept-Jacobian step
+    assert np.all(res.history[1:] <= 0.3 * res.history[:-1] + 1e-15)
+
+
+def test_chord_refreshes_a_stale_jacobian_and_limits_its_evaluations():
+    # a given jacobian0 that is wrong (the identity) does not contract: it is replaced at the current iterate
+    from railhunt.continuation.newton import solve
+    f = lambda z: np.array([z[0] ** 2 + z[1] ** 2 - 4.0, z[1] - z[0]])  # noqa: E731
+    j = lambda z: np.array([[2 * z[0], 2 * z[1]], [-1.0, 1.0]])  # noqa: E731
+    settings = NewtonSettings(tol=1e-12, damping=False, chord=True, max_iter=40)
+    res = solve(lambda z: (f(z), lambda: j(z), None), np.array([1.0, 3.0]), settings, jacobian0=np.eye(2))
+    assert res.converged and res.refreshed >= 1
+    np.testing.assert_allclose(res.z, [math.sqrt(2), math.sqrt(2)], atol=1e-12)
+    capped = solve(lambda z: (f(z), lambda: j(z), None), np.array([1.0, 3.0]),
+                   NewtonSettings(tol=1e-12, damping=False, chord=True, chord_contraction=1e-6, max_jacobians=2))
+    assert capped.status == "max_iter" and capped.jacobians == 2 and "2 Jacobian evaluations" in capped.message
