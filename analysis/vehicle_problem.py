@@ -298,8 +298,10 @@ def _store_vehicle(vehicle: Any, key: str) -> None:
                         "warnings": list(c.warnings), "key": c.cache_key(),
                         "meta": json.loads(json.dumps(c.meta, default=_json_value))}}
     try:
-        save_function_bundle(_vehicle_cache_path(key), {"rhs_p": vehicle.rhs_p, "outputs": vehicle.outputs,
-                                                        "contact": c.function}, key, meta)
+        funcs = {"rhs_p": vehicle.rhs_p, "outputs": vehicle.outputs, "contact": c.function}
+        if vehicle.jac_x_p is not None:
+            funcs["jac_x_p"] = vehicle.jac_x_p
+        save_function_bundle(_vehicle_cache_path(key), funcs, key, meta)
     except OSError:
         pass
 
@@ -335,7 +337,8 @@ def _restored_vehicle(params: Params, gyro: str, symbolic: tuple[str, ...], key:
                       ["xdot"])
     return Vehicle(rhs=rhs, rhs_p=rhs_p, par_names=par_names, p_nominal=p_nominal, outputs=outputs, params=params,
                    gyro=gyro, roll_rate=roll_rate, saturation=saturation, contact=contact, normal_loads=normal_loads,
-                   elements=tuple(suspension_elements({k: params.get(k) for k in symbolic_parameter_names()})))
+                   elements=tuple(suspension_elements({k: params.get(k) for k in symbolic_parameter_names()})),
+                   jac_x_p=funcs.get("jac_x_p"))
 
 
 class _StoredContact:
@@ -411,8 +414,10 @@ def _build(params: Params, gyro: str, symbolic: tuple[str, ...], backend: str, b
         from railhunt.model.codegen import CFunction, compiled
 
         key = _compile_key(params, gyro, symbolic, build, vehicle.contact.cache_key(), "rhs+jac") + content
-        comp = compiled({"rhs": vehicle.rhs_p}, key=key, name="railhunt_vehicle_fj", derivatives="none",
-                        source_hash=False)
+        functions = {"rhs": vehicle.rhs_p}
+        if vehicle.jac_x_p is not None:  # the chain-rule Jacobian: the same values, several times faster
+            functions["jacobian"] = vehicle.jac_x_p
+        comp = compiled(functions, key=key, name="railhunt_vehicle_fj", derivatives="none", source_hash=False)
         f_c = CFunction(comp.so_path, "railhunt_vehicle_fj")
         J_c = CFunction(comp.so_path, "railhunt_vehicle_fj_jac")
     compile_s = time.perf_counter() - t0

@@ -505,6 +505,9 @@ class Vehicle:
     p_nominal : values of ``p`` at the parameter file's values (speed entry = 0).
     outputs : casadi.Function ``(x, p) -> named diagnostics`` (normal and creep forces,
         creepages, gyroscopic and total yaw moments per wheelset, in N, N m).
+    jac_x_p : casadi.Function ``(x, p) -> d xdot / d x`` (52x52, dense), by the chain rule through the
+        table lookups (:func:`_chain_rule_jacobian`); the same values as AD of ``rhs_p``, several
+        times cheaper in compiled code.  None for a vehicle restored without it.
     state_names, n_states, params, gyro, roll_rate, saturation, normal_loads, contact.
     """
 
@@ -522,6 +525,7 @@ class Vehicle:
     state_names: tuple[str, ...] = STATE_NAMES
     n_states: int = N_STATES
     elements: tuple = field(default=(), repr=False)
+    jac_x_p: ca.Function | None = field(default=None, repr=False)
 
     def index(self, name: str) -> int:
         """Position of state ``name`` in the state vector."""
@@ -629,14 +633,26 @@ def build_vehicle(params: Params | None = None, gyro: str = "both", contact: Any
         P[name] = s
     V = ca.SX.sym("speed_ms")
     x = ca.SX.sym("x", N_STATES)
-    xdot, outs = _equations(x, V, P, contact, gyro, roll_rate, saturation, normal_loads, printed)
-
     p = ca.vertcat(V, *psym)
+    # the equations with the tables' values as symbols G_w, then the tables substituted: f is the same
+    # expression, and its Jacobian follows by the chain rule with one derivative lookup per wheelset
+    # (_chain_rule_jacobian) instead of one per AD direction
+    geo = _wheel_geometry(contact, _curvature_smoothing(P, contact))
+    G = {w: ca.SX.sym(f"geometry_{w}", geo.n_out()) for w in WHEELSETS}
+    symbols = {w: {geo.name_out(i): G[w][i] for i in range(geo.n_out())} for w in WHEELSETS}
+    xdot_g, outs_g = _equations(x, V, P, contact, gyro, roll_rate, saturation, normal_loads, printed, symbols)
+    out_names = list(outs_g)
+    core = ca.Function("railhunt_core", [x, p, *G.values()], [xdot_g, *(outs_g[k] for k in out_names)])
+    y_of = {w: x[STATE_NAMES.index(f"y_{w}")] for w in WHEELSETS}
+    looked_up = [ca.vertcat(*geo(y_of[w])) for w in WHEELSETS]
+    xdot, *out_values = core(x, p, *looked_up)
+    jac_x = _chain_rule_jacobian(xdot_g, x, p, G, geo, y_of, looked_up)
+
     par_names = ("speed",) + symbolic
     p_nominal = np.array([0.0] + [float(params.get(n)) for n in symbolic])
     rhs_p = ca.Function("railhunt_rhs_p", [x, p], [xdot], ["x", "p"], ["xdot"])
-    out_names = list(outs)
-    outputs = ca.Function("railhunt_outputs", [x, p], [outs[k] for k in out_names], ["x", "p"], out_names)
+    outputs = ca.Function("railhunt_outputs", [x, p], out_values, ["x", "p"], out_names)
+    jac_x_p = ca.Function("railhunt_rhs_p_jac", [x, p], [jac_x], ["x", "p"], ["dxdot_dx"])
     xs = ca.SX.sym("x", N_STATES)
     vs = ca.SX.sym("speed_ms")
     rhs = ca.Function("railhunt_rhs", [xs, vs], [rhs_p(xs, ca.vertcat(vs, *p_nominal[1:]))],
@@ -644,21 +660,45 @@ def build_vehicle(params: Params | None = None, gyro: str = "both", contact: Any
     return Vehicle(rhs=rhs, rhs_p=rhs_p, par_names=par_names, p_nominal=p_nominal, outputs=outputs,
                    params=params, gyro=gyro, roll_rate=roll_rate, saturation=saturation, contact=contact,
                    normal_loads=normal_loads,
-                   elements=tuple(suspension_elements({k: params.get(k) for k in allowed})))
+                   elements=tuple(suspension_elements({k: params.get(k) for k in allowed})), jac_x_p=jac_x_p)
 
 
-def _equations(x, V, P, contact, gyro, roll_rate, saturation, normal_loads, printed=()):
+def _chain_rule_jacobian(xdot_g, x, p, G: Mapping[str, Any], geo: ca.Function, y_of: Mapping[str, Any],
+                         looked_up: Sequence[Any]):
+    """Dense ``d xdot / d x`` (SX) by the chain rule through the wheelsets' table lookups.
+
+    ``xdot_g`` is the right-hand side with each wheelset's table values as the symbols ``G[w]``:
+    ``J = d xdot_g/dx + sum_w (d xdot_g/dG_w) (dG_w/dy_w) e_{y_w}^T``, then ``G_w`` replaced by the
+    lookups ``looked_up`` and ``dG_w/dy_w`` by one derivative lookup at ``y_w``.  CasADi's AD of
+    the composed f differentiates every lookup once per forward direction (252 B-spline calls in
+    the Jacobian of the elastic vehicle against 12 in f, most of its cost); here there are 12 + 12.
+    The value is the same Jacobian (tests/model/test_vehicle_jacobian.py).
+    """
+    n = x.numel()
+    ysym = ca.SX.sym("y")
+    dgeo = ca.Function("wheel_geometry_slope", [ysym], [ca.jacobian(ca.vertcat(*geo(ysym)), ysym)])
+    dG = {w: ca.SX.sym(f"dgeometry_{w}", G[w].numel()) for w in G}
+    J = ca.jacobian(xdot_g, x)
+    for w in G:
+        column = ca.mtimes(ca.jacobian(xdot_g, G[w]), dG[w])
+        pick = ca.DM(1, n)
+        pick[0, STATE_NAMES.index(f"y_{w}")] = 1.0
+        J = J + ca.mtimes(column, ca.sparsify(pick))
+    core = ca.Function("railhunt_core_jac", [x, p, *G.values(), *dG.values()], [ca.densify(J)])
+    return core(x, p, *looked_up, *(dgeo(y_of[w]) for w in G))
+
+
+def _equations(x, V, P, contact, gyro, roll_rate, saturation, normal_loads, printed=(), geometry=None):
     """Assemble xdot (52,) and diagnostic outputs from state ``x`` and speed ``V`` (SX).
 
-    The named steps: :func:`_kinematics` (body coordinates, slaved wheelset z and roll),
-    the suspension forces, :func:`_rigid_body_accelerations` (car body and bogies), then per
-    wheelset :func:`_wheelset_equations` (contact frames, creepages, creep forces, the
-    normal-force solve and the yaw equation).
+    The named steps: :func:`_kinematics` (body coordinates, slaved wheelset z and roll;
+    ``geometry`` as there), the suspension forces, :func:`_rigid_body_accelerations` (car body
+    and bogies), then per wheelset :func:`_wheelset_equations` (contact frames, creepages,
+    creep forces, the normal-force solve and the yaw equation).
     """
     from railhunt.model import printed as printed_equations
 
-    smoothing = float(P.get("curvature_smoothing", 0.0)) if getattr(contact, "kind", "") == "elastic" else 0.0
-    q, qd, nodes, wheelsets = _kinematics(x, contact, smoothing)
+    q, qd, nodes, wheelsets = _kinematics(x, contact, _curvature_smoothing(P, contact), geometry)
     els = suspension_elements(printed_equations.element_parameters(P, printed))
     node_rate = node_rates(els, q, qd, nodes)
     Q, _ = passive_forces(els, q, qd, nodes, node_rate)
@@ -685,8 +725,35 @@ def _equations(x, V, P, contact, gyro, roll_rate, saturation, normal_loads, prin
     return ca.vertcat(*[ca.SX(e) for e in xdot]), {k: ca.vertcat(*[ca.SX(e) for e in v]) for k, v in outs.items()}
 
 
-def _kinematics(x, contact, curvature_smoothing: float = 0.0):
+def _wheel_geometry(contact, curvature_smoothing: float = 0.0) -> ca.Function:
+    """``y (m) -> every contact-geometry quantity of a wheelset`` (one output per key, sorted).
+
+    The contact model's geometry and the slaved derivatives (:func:`_slaved_derivatives`):
+    all that a wheelset's equations take from the contact tables, as a function of its
+    lateral displacement alone.
+    """
+    ysym = ca.SX.sym("y")
+    g_sym = contact.geometry(ysym)
+    keys = sorted(g_sym)
+    gfun = ca.Function("contact_geometry", [ysym], [ca.SX(g_sym[k]) for k in keys], ["y"], keys)
+    slaved = _slaved_derivatives(contact, ysym, g_sym, curvature_smoothing)
+    g = dict(gfun(y=ysym))
+    g.update(slaved(y=ysym))
+    names = sorted(g)
+    return ca.Function("wheel_geometry", [ysym], [g[k] for k in names], ["y"], names)
+
+
+def _curvature_smoothing(P: Mapping[str, Any], contact) -> float:
+    """The Gaussian length (m) of the slaved curvature terms: elastic contact only."""
+    return float(P.get("curvature_smoothing", 0.0)) if getattr(contact, "kind", "") == "elastic" else 0.0
+
+
+def _kinematics(x, contact, curvature_smoothing: float = 0.0, geometry: Mapping[str, Mapping[str, Any]] | None = None):
     """Body coordinates and rates from the state, with each wheelset's z_w, phi_w slaved to y_w.
+
+    ``geometry`` (wheelset -> key -> SX), when given, stands for the tables' values at each
+    wheelset's y_w (symbols, for the chain-rule Jacobian of :func:`build_vehicle`); by default they
+    are looked up in the tables.
 
     Returns ``(q, qd, nodes, wheelsets)``: body -> five coordinates / rates (BODY_COORDS
     order), node -> displacement, wheelset -> :class:`_Wheelset`.
@@ -697,16 +764,11 @@ def _kinematics(x, contact, curvature_smoothing: float = 0.0):
     for b in ("c",) + BOGIES:
         q[b] = [x[idx[f"{c}_{b}"]] for c in BODY_COORDS]
         qd[b] = [x[idx[f"{c}_{b}_dot"]] for c in BODY_COORDS]
-    ysym = ca.SX.sym("y")
-    g_sym = contact.geometry(ysym)
-    keys = sorted(g_sym)
-    gfun = ca.Function("contact_geometry", [ysym], [ca.SX(g_sym[k]) for k in keys], ["y"], keys)
-    slaved = _slaved_derivatives(contact, ysym, g_sym, curvature_smoothing)
+    lookup = _wheel_geometry(contact, curvature_smoothing) if geometry is None else None
     wheelsets = {}
     for w in WHEELSETS:
         y, yd = x[idx[f"y_{w}"]], x[idx[f"y_{w}_dot"]]
-        g = dict(gfun(y=y))
-        g.update(slaved(y=y))
+        g = dict(lookup(y=y)) if geometry is None else dict(geometry[w])
         ws = _Wheelset(y=y, yd=yd, psi=x[idx[f"psi_{w}"]], psid=x[idx[f"psi_{w}_dot"]], geometry=g,
                        zd=g["dz_dy"] * yd, phid=g["dphi_dy_ad"] * yd)
         wheelsets[w] = ws
