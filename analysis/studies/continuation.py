@@ -117,6 +117,12 @@ class ContinuationStudySettings:
         CasADi flow maps (backend "sx").
     integrator : "rk4" | "cvodes"
         Only with ``flow="casadi"``: CasADi RK4 graph or CVODES forward sensitivities.
+    chord : bool
+        Newton-chord correctors (``ShootingSettings.chord``): residuals without sensitivities,
+        the Jacobian of the last point kept while it contracts.  Off by default: on the 200-step
+        small branch it saves about 20 % and moves the fold by 0.002 km/h within its precision
+        (the recorded golden numbers follow full Newton); the large branch's fine mesh turns it on
+        (:mod:`railhunt.analysis.studies.diagram`).
     rtol, atol : float
         CVODES tolerances (``integrator="cvodes"``).
     tol : float
@@ -153,6 +159,7 @@ class ContinuationStudySettings:
     segments: int = 1
     flow: str = "compiled"
     integrator: str = "rk4"
+    chord: bool = False
     rtol: float = 1e-8
     atol: float = 1e-10
     tol: float = 1e-9
@@ -178,6 +185,8 @@ class ContinuationStudySettings:
             raise InputError("flow", None, f"must be one of {', '.join(FLOWS)}, got {self.flow!r}")
         if self.integrator not in ("rk4", "cvodes"):
             raise InputError("integrator", None, f"must be rk4 or cvodes, got {self.integrator!r}")
+        if not isinstance(self.chord, bool):
+            raise InputError("chord", None, f"must be true or false, got {self.chord!r}")
         if self.flow == "compiled" and self.integrator != "rk4":
             raise InputError("integrator", None, "flow='compiled' integrates with RK4; use flow='casadi' for CVODES")
         for name in ("steps", "segments", "max_steps"):
@@ -216,10 +225,11 @@ def _shooting(setup: VehicleSetup, o: ContinuationStudySettings):
     from railhunt.continuation import ShootingSettings
 
     if o.flow == "compiled":
-        return ShootingSettings(segments=o.segments, tol=o.tol, max_iterations=12, flow=setup.flow(o.steps))
+        return ShootingSettings(segments=o.segments, tol=o.tol, max_iterations=12, flow=setup.flow(o.steps),
+                                chord=o.chord)
     integ = (IntegratorSettings(method="rk4", steps=o.steps) if o.integrator == "rk4"
              else IntegratorSettings(method="cvodes", rtol=o.rtol, atol=o.atol))
-    return ShootingSettings(segments=o.segments, tol=o.tol, max_iterations=12, integrator=integ)
+    return ShootingSettings(segments=o.segments, tol=o.tol, max_iterations=12, integrator=integ, chord=o.chord)
 
 
 def _orbit_stats(flow: Any, setup: VehicleSetup, x0: np.ndarray, period: float, p: np.ndarray,
@@ -265,7 +275,10 @@ def _trace_branch(setup: VehicleSetup, hopf: Any, o: ContinuationStudySettings,
         ds=o.ds, ds_min=o.ds_min, ds_max=o.ds_max, max_steps=o.max_steps,
         p_min=kmh_to_ms(o.speed_min_kmh), p_max=kmh_to_ms(o.vmax_kmh),
         amplitude=AmplitudeMeasure(kind="callable", fn=amp, n_samples=96),
-        shooting=shoot, event_p_tol=kmh_to_ms(o.event_tol_kmh), max_corrector_iterations=6,
+        # with Newton-chord the limit counts Jacobians: a step that needs a third fresh one is too long, and
+        # halving it is cheaper than more Jacobians at 1600 steps (LMA/60E1 large branch: every converged
+        # correction took at most 3, a failing one 6, i.e. 3.5 s)
+        shooting=shoot, event_p_tol=kmh_to_ms(o.event_tol_kmh), max_corrector_iterations=3 if o.chord else 6,
         easy_iterations=3)
     method = PseudoArclength(theta=o.theta, min_tangent_cos=o.min_tangent_cos, x_scale=_x_scale(pr.state_names, o), p_scale=kmh_to_ms(o.p_scale_kmh))
     rows: list[dict[str, Any]] = []

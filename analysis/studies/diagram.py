@@ -289,7 +289,8 @@ def _large_steps(setup: VehicleSetup, x_end: np.ndarray, period: float, p: np.nd
     tries: list[dict[str, Any]] = []
     steps = o.large_steps
     while steps <= o.large_steps_max:
-        shoot = ShootingSettings(segments=o.small.segments, tol=o.small.tol, max_iterations=20, flow=setup.flow(steps))
+        shoot = ShootingSettings(segments=o.small.segments, tol=o.small.tol, max_iterations=20, flow=setup.flow(steps),
+                                 chord=True)
         orbit = find_periodic_orbit(setup.problem, x_end, period, p, shoot)
         err = float(orbit.floquet.trivial_error) if orbit.floquet is not None else math.nan
         tries.append({"steps_per_period": steps, "status": orbit.status, "trivial_error": err,
@@ -315,7 +316,8 @@ def _trace_large(setup: VehicleSetup, x_end: np.ndarray, period: float, o: Diagr
     if steps is None:
         out["start"] = {"status": "not_converged", "message": "; ".join(t["message"] for t in tries)}
         return out
-    up = replace(o.small, steps=steps, max_steps=o.large_max_steps, y_bound_fraction=1.0,
+    # Newton-chord: at 1600 steps a Jacobian of the flow costs about 12 residuals (measured on LMA/60E1)
+    up = replace(o.small, steps=steps, chord=True, max_steps=o.large_max_steps, y_bound_fraction=1.0,
                  stop_after_fold=False, vmax_kmh=o.large_vmax_kmh, ds=min(o.large_ds, o.large_ds_max),
                  ds_max=o.large_ds_max)
     # downwards the branch folds (v_n) and comes back unstable: followed for large_points_after_fold points
@@ -340,10 +342,69 @@ def _trace_large(setup: VehicleSetup, x_end: np.ndarray, period: float, o: Diagr
         out["rows"] = tb["rows"][::-1] if label == "down" else out["rows"] + tb["rows"][1:]
         out["traces"][label] = {"status": tb["status"], "message": tb["message"], "n_points": len(tb["rows"])}
         if tb.get("branch") is not None:
-            for fold, sp in zip(small_study._fold_dicts(setup, tb["branch"], tb["flow"]), tb["branch"].special("fold")):
-                moduli = np.sort(np.abs(np.asarray(sp.multipliers)))[::-1] if sp.multipliers is not None else []
-                out["folds"].append({**fold, "trace": label, "multipliers": [float(m) for m in moduli[:6]]})
+            out["folds"] += _fold_rows(setup, tb, label)
+            if label == "down":
+                out["fold_refinement"] = _refine_fold_mesh(setup, tb, down, o, out["folds"])
     return out
+
+
+def _fold_rows(setup: VehicleSetup, traced: dict[str, Any], label: str) -> list[dict[str, Any]]:
+    """The folds of a traced branch as rows, with the trace's label and the six largest multiplier moduli."""
+    rows = []
+    for fold, sp in zip(small_study._fold_dicts(setup, traced["branch"], traced["flow"]),
+                        traced["branch"].special("fold")):
+        moduli = np.sort(np.abs(np.asarray(sp.multipliers)))[::-1] if sp.multipliers is not None else []
+        rows.append({**fold, "trace": label, "multipliers": [float(m) for m in moduli[:6]]})
+    return rows
+
+
+def _refine_fold_mesh(setup: VehicleSetup, traced: dict[str, Any], down: ContinuationStudySettings,
+                      o: DiagramSettings, folds: list[dict[str, Any]]) -> dict[str, Any]:
+    """Locate the large branch's lowest fold again on twice the RK4 mesh when its Floquet data failed the gate.
+
+    The step count is chosen at the start orbit (``large_speed_kmh``), and the trivial multiplier's
+    error grows towards the fold (LMA/60E1 with flexible rails: 1.2e-4 at 600 km/h, 1.8e-3 at the fold
+    with 1600 steps).  The branch is shot again on ``2 steps`` at its point two steps before the fold
+    and traced through it; the fold found there replaces the coarse one in ``folds`` (in place) when
+    it is located (:data:`~railhunt.continuation.events.LOCATED`).  Returns a record (steps, status,
+    message, the coarse fold's speed and status).
+    """
+    from railhunt.continuation.events import LOCATED
+    from railhunt.continuation.switching import start_from_orbit
+
+    mine = [f for f in folds if f["trace"] == "down" and f["status"] != "guess"]
+    if not mine:
+        return {"status": "no_fold"}
+    coarse = min(mine, key=lambda f: f["speed_kmh"])
+    steps = 2 * down.steps
+    record = {"steps_per_period": steps, "coarse_speed_kmh": coarse["speed_kmh"], "coarse_status": coarse["status"]}
+    if coarse["status"] in LOCATED:
+        return {**record, "status": "not_needed"}
+    if steps > o.large_steps_max:
+        return {**record, "status": "skipped", "message": f"{steps} steps per period exceed large_steps_max"}
+    branch = traced["branch"]
+    before = max(0, coarse["index"] - 2)
+    # half the coarse trace's step there: two or three fine points reach the fold
+    ds = float(branch.ds[min(before + 1, len(branch.ds) - 1)]) / 2
+    fine = replace(down, steps=steps, ds=min(down.ds_max, max(down.ds_min, ds)), points_after_fold=1)
+    shoot = small_study._shooting(setup, fine)
+    p = setup.problem.p0.copy()
+    p[setup.problem.index("speed")] = float(branch.p[before])
+    start = start_from_orbit(setup.problem, branch.x0[before], float(branch.period[before]), p, "speed", shoot,
+                             direction=-1)
+    if not start.converged:
+        return {**record, "status": "start_failed", "message": start.message}
+    tb = small_study._trace_branch(setup, None, fine, start=start)
+    found = [f for f in _fold_rows(setup, tb, "down") if f["status"] in LOCATED] if tb.get("branch") else []
+    if not found:
+        return {**record, "status": "no_fold", "message": tb.get("message", "")}
+    best = min(found, key=lambda f: f["speed_kmh"])
+    best["message"] = "; ".join(m for m in (best["message"], f"located on {steps} RK4 steps per period (the "
+                                            f"{down.steps}-step fold at {coarse['speed_kmh']:.3f} km/h was "
+                                            f"{coarse['status']}: {coarse['message']})") if m)
+    folds[folds.index(coarse)] = best
+    return {**record, "status": "refined", "speed_kmh": best["speed_kmh"], "fold_status": best["status"],
+            "n_points": len(tb["rows"])}
 
 
 # ---------------------------------------------------------------------------- study
@@ -395,7 +456,7 @@ def study(setup: VehicleSetup, settings: DiagramSettings = DiagramSettings(), *,
                          None if on_point is None else (lambda r: on_point("large_amplitude", r)), progress, t0)
     timings["large_trace_s"] = time.perf_counter() - ts
     rec.update(shooting_status=large["start"].get("status"), shooting_message=large["start"].get("message"),
-               traces=large["traces"], shooting_steps=large.get("steps"))
+               traces=large["traces"], shooting_steps=large.get("steps"), fold_refinement=large.get("fold_refinement"))
     rows = large["rows"]
     if not rows:
         return DiagramResult(status="large_start_failed",
