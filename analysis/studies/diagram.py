@@ -81,7 +81,9 @@ class DiagramSettings:
         rails at 600 km/h: 7.4e-4 / 1.2e-4 / 5.3e-5 with 800 / 1600 / 3200 steps; 1600 kept the
         whole branch and its fold below the gate).
     large_ds : float
-        First pseudo-arclength step of the large branch (scaled units as ``small.ds``).
+        First pseudo-arclength step of the large branch (scaled units as ``small.ds``).  The
+        start is a converged orbit far from any bifurcation, so it starts long: 0.4 instead of
+        0.1 took 28 instead of 34 points to the same fold (280.3256 km/h, LMA/60E1, gyro none).
     large_ds_max : float
         Largest pseudo-arclength step of the large branch (scaled units as ``small.ds_max``;
         the flange-contact branch is flat in amplitude, so it takes longer steps).
@@ -103,7 +105,7 @@ class DiagramSettings:
     large_steps: int = 800
     large_steps_max: int = 3200
     large_trivial_tol: float = 2e-4
-    large_ds: float = 0.1
+    large_ds: float = 0.4
     large_ds_max: float = 2.0
     large_min_ratio: float = 1.5
     large_max_steps: int = 60
