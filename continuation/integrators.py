@@ -13,10 +13,16 @@ derived Functions (Jacobians per continuation parameter, sampling grids).
 :class:`CompiledRK4Flow` is the same RK4 map with the right-hand side and its Jacobian
 compiled to C, for large models; a shooting method uses it when it is given as
 ``ShootingSettings(flow=...)``.
+
+Both have ``refined()``: the same kind of flow map, finer (RK4 with twice the steps, CVODES
+at rtol/100 and atol/100, :func:`refined_settings`).  The continuation evaluates one
+residual with it at a located fold to estimate the discretisation error of the fold
+(:mod:`railhunt.continuation.branch`); a user-given flow without ``refined`` is shot with
+as usual, only that estimate is skipped.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import casadi as ca
@@ -26,7 +32,7 @@ from railhunt.continuation.interrupts import casadi_call
 from railhunt.continuation.problem import Problem
 
 __all__ = ["IntegratorSettings", "FlowMap", "FlowJacobian", "IntegrationError", "CompiledRK4Flow", "flow_map",
-           "RK4_STABILITY_LIMIT", "rk4_stability"]
+           "RK4_STABILITY_LIMIT", "rk4_stability", "refined_settings"]
 
 #: ``|h lambda|`` up to which classical RK4 is stable: 2.785 on the negative real axis,
 #: 2.828 on the imaginary axis (Hairer & Wanner, Solving ODEs II, Sec. IV.2, Fig. 2.1)
@@ -72,6 +78,17 @@ class IntegratorSettings:
             raise ValueError(f"max_num_steps must be >= 1, got {self.max_num_steps!r}")
         if self.steps < 1:
             raise ValueError(f"steps must be >= 1, got {self.steps!r}")
+
+
+def refined_settings(settings: IntegratorSettings) -> IntegratorSettings:
+    """A finer integration of the same kind: CVODES at ``rtol/100, atol/100``, RK4 with twice the steps.
+
+    Used to estimate integration errors by one comparison (an error of the coarse result
+    relative to the fine one; for RK4 the fine one's error is 1/16 of the coarse one's).
+    """
+    if settings.method == "cvodes":
+        return replace(settings, rtol=settings.rtol / 100, atol=settings.atol / 100)
+    return replace(settings, steps=2 * settings.steps)
 
 
 @dataclass(frozen=True)
@@ -258,6 +275,10 @@ class FlowMap:
         out = self._call(self._samplers[n_samples], x0, float(tau), p)
         return _finite(np.asarray(out, float).reshape(self.n, n_samples).T)
 
+    def refined(self) -> FlowMap:
+        """The cached flow map of the same problem, finer (:func:`refined_settings`)."""
+        return flow_map(self.problem, refined_settings(self.settings))
+
     @staticmethod
     def _call(F: ca.Function, *args: Any) -> Any:
         try:
@@ -271,7 +292,7 @@ class CompiledRK4Flow:
     """Classical RK4 flow map ``phi_tau(x0; p)`` of ``z' = tau f(z, p)`` with exact discrete sensitivities.
 
     Duck-types :class:`railhunt.continuation.integrators.FlowMap` (``__call__``,
-    ``jacobian``, ``sample``) for ``IntegratorSettings(method="rk4", steps=steps)``.
+    ``jacobian``, ``sample``, ``refined``) for ``IntegratorSettings(method="rk4", steps=steps)``.
 
     Parameters
     ----------
@@ -388,6 +409,10 @@ class CompiledRK4Flow:
             if i % sub == 0:
                 out.append(x.copy())
         return _finite(np.array(out))
+
+    def refined(self) -> CompiledRK4Flow:
+        """The same compiled RK4 flow with twice the steps (it shares ``f_c`` and ``J_c``)."""
+        return CompiledRK4Flow(self.problem, refined_settings(self.settings), self._f, self._J)
 
 
 def rk4_stability(problem: Problem, states: np.ndarray, p: np.ndarray, h: float) -> float:

@@ -56,7 +56,10 @@ class ShootingSettings:
         The flow map to shoot with instead of the built-in one: any object with the
         :class:`~railhunt.continuation.integrators.FlowMap` interface (``__call__``,
         ``jacobian``, ``sample``, ``settings``) for the same ODE, e.g. a
-        :class:`~railhunt.continuation.integrators.CompiledRK4Flow`.
+        :class:`~railhunt.continuation.integrators.CompiledRK4Flow`.  Optionally
+        ``refined()``, the same flow finer (RK4: twice the steps), with which the
+        continuation estimates the discretisation error of a fold; without it that
+        estimate is skipped, and the fold's message says so.
     chord : bool
         Newton-chord corrections (:mod:`railhunt.continuation.newton`): residuals are
         integrated without sensitivities and the Jacobian of the previous point (in a
