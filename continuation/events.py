@@ -28,7 +28,14 @@ The reported precision is the larger of a root-finding bound and the sample's
 ``p_error`` (first-order effect of the integration error on the located ``p``).  The
 root-finding bound is the change of ``p`` over the final bracket for PD / NS; at a fold
 ``p`` is extremal, so it is ``|dp/ds| * (bracket arclength) / 2`` instead (``dp/ds``
-varies linearly through zero).
+varies linearly through zero).  A fold's precision also includes the discretisation
+error of the flow (``final_error`` of :func:`locate_event`): the shooting residual is
+evaluated once at the located fold with a finer integration (RK4 on twice the mesh,
+CVODES at rtol/100 and atol/100), and the fold moves by ``|psi . dG| / |psi . G_p|`` under
+that change ``dG`` (``psi`` the left null vector of ``G_x``); for fixed-step RK4 this is
+what keeps a coarse mesh from claiming the Newton tolerance as its precision.  The
+multiplier events get the same kind of widening from their test function
+(:mod:`railhunt.continuation.branch`).
 
 Statuses (:data:`STATUSES`): ``"converged"`` when the refinement met the requested
 ``p_tol``; ``"limited"`` when it stopped short of ``p_tol`` because the integration error
@@ -269,7 +276,8 @@ def accuracy_issues(kind: str, samples: tuple[EventSample, ...], change: float, 
 
 def locate_event(kind: str, solve_at: Callable[[float], EventSample | None], a: EventSample, b: EventSample,
                  index: int, p_tol: float = 1e-10, max_iterations: int = 40,
-                 chord_length: float = np.nan, trivial_tol: float = 1e-3) -> SpecialPoint | None:
+                 chord_length: float = np.nan, trivial_tol: float = 1e-3,
+                 final_error: Callable[[EventSample], tuple[float, str]] | None = None) -> SpecialPoint | None:
     """Refine an event of ``kind`` between branch points ``a`` (sigma=0) and ``b`` (sigma=1).
 
     Parameters
@@ -293,6 +301,13 @@ def locate_event(kind: str, solve_at: Callable[[float], EventSample | None], a: 
     trivial_tol : float
         Accuracy gate (module docstring): above this ``|mu_trivial - 1|`` the point is
         ``"suspect"``.
+    final_error : callable ``EventSample -> (float, str)``, optional
+        An error of ``p`` that the refinement cannot see, estimated once at the located
+        sample after the search (the fold's discretisation error, from one residual with a
+        finer integration: :mod:`railhunt.continuation.branch`), and a sentence about it
+        (nan with the reason when not estimated).  The precision is widened to it when it
+        is larger, and the status rule below applies to the widened precision.  It never
+        moves the located ``p``.
 
     Returns
     -------
@@ -344,14 +359,25 @@ def locate_event(kind: str, solve_at: Callable[[float], EventSample | None], a: 
             status, message = "converged", ""
             break
     precision = max(_precision(kind, lo, hi, best, chord_length), best.p_error)
+    extra, note = np.nan, ""
+    if status == "converged" and final_error is not None:
+        extra, note = final_error(best)
+    widened = bool(np.isfinite(extra) and extra > precision)
+    if widened:
+        precision = float(extra)
     if status == "converged" and precision > p_tol:
         status = "limited"
-        if best.p_error >= precision:
+        if widened:
+            message = (f"precision {precision:.3g} limited by the integration error (requested {p_tol:.3g}): "
+                       f"{note}; tighten the integrator to do better")
+        elif best.p_error >= precision:
             message = (f"precision {precision:.3g} limited by the integration error (requested {p_tol:.3g}); "
                        "tighten the integrator to do better")
         else:  # the bracket collapsed in sigma before the root bound reached p_tol
             message = (f"precision {precision:.3g} limited by the resolution of the chord (requested {p_tol:.3g}; "
                        f"integration error {best.p_error:.3g})")
+    if note and not np.isfinite(extra):
+        message = "; ".join(m for m in (message, note) if m)  # the estimate was skipped: say why
     why = accuracy_issues(kind, (a, b, best), abs(ga - gb), trivial_tol)
     if why:
         status = "suspect"
