@@ -321,6 +321,10 @@ class CompiledRK4Flow:
         self.n, self.m = problem.n, problem.m
         self._f, self._J = f_c, J_c
         self.evaluations = 0  # right-hand-side evaluations with Jacobian (cost counter)
+        from railhunt.continuation import native_rk4
+
+        #: the same RK4 loop in C over the compiled functions (None: the numpy loop; see native_rk4)
+        self.native = native_rk4.load(f_c, J_c, self.n, self.m)
 
     # ------------------------------------------------------------------ primitives
     def _rhs(self, x: np.ndarray, p: np.ndarray) -> np.ndarray:
@@ -370,8 +374,16 @@ class CompiledRK4Flow:
         hs = 1.0 / S  # step in the scaled time s
         x = np.array(x0, float).reshape(-1)
         ncol = n + 1 + (par is not None)
-        Phi = np.zeros((n, ncol))
+        Phi = np.zeros((n, ncol), order="F")
         Phi[:, :n] = np.eye(n)
+        if self.native is not None:
+            code = self.native.run(x, Phi, tau, p, par, S)
+            if code:
+                raise IntegrationError(f"a compiled function failed in the RK4 loop (code {code})")
+            self.evaluations += 4 * S
+            _finite(x)
+            _finite(Phi)
+            return FlowJacobian(x, Phi[:, :n], Phi[:, n], None if par is None else Phi[:, n + 1])
 
         def stage(xs: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             f = self._rhs(xs, p)

@@ -44,6 +44,22 @@ def test_compiled_flow_equals_casadi_rk4(fv):
     assert np.allclose(fast.sample(x0, 0.3, p, 6), ref.sample(x0, 0.3, p, 6), rtol=0, atol=1e-13)
 
 
+def test_native_rk4_loop_equals_the_numpy_loop(fv):
+    """The C loop over the compiled f and df/dx (continuation/native_rk4.py) is the numpy loop's scheme."""
+    fast = CompiledRK4Flow(fv.problem, IntegratorSettings(method="rk4", steps=80), fv.f_c, fv.J_c)
+    assert fast.native is not None  # the vehicle's compiled functions are loop-compatible
+    x0 = np.zeros(fv.problem.n)
+    x0[fv.index("y_w1")] = 3e-3
+    x0[fv.index("psi_w2_dot")] = 5e-2
+    p = fv.p(400.0)
+    in_c = fast.jacobian(x0, 0.4, p, par=0)
+    fast.native = None
+    in_numpy = fast.jacobian(x0, 0.4, p, par=0)
+    for name in ("xf", "dx0", "dtau", "dpar"):
+        a, b = getattr(in_c, name), getattr(in_numpy, name)
+        assert np.max(np.abs(a - b)) <= 1e-13 * max(1.0, np.max(np.abs(b))), name
+
+
 def test_fold_speed_nominal(fv):
     """v_n from continuation: converged fold just below the Hopf point (subcritical, l1 > 0)."""
     r = fold_speed(gyro="none")
