@@ -1,4 +1,4 @@
-"""The RK4 scheme with its variational equations as one C loop over compiled CasADi functions.
+"""The RK4 scheme (with its variational equations, or alone) as one C loop over compiled CasADi functions.
 
 :class:`~railhunt.continuation.integrators.CompiledRK4Flow` evaluates the right-hand side
 ``f`` and its Jacobian ``df/dx`` through compiled C (CasADi's calling convention
@@ -8,7 +8,9 @@ In Python each of the ``4 steps`` stages costs two or four ctypes calls, a dense
 ``n x n`` by ``n x (n+2)`` product and a dozen temporaries; here the whole loop runs in C,
 the product over the Jacobian's nonzeros only (the vehicle's 52x52 Jacobian has about 270).
 Same scheme, same stage order, same central difference for ``f_p``: the results agree with the
-Python loop to round-off (tests/continuation/test_native_rk4.py).
+Python loop to round-off (tests/analysis/test_vehicle_continuation.py).  The plain RK4 loop
+(:meth:`NativeRK4.samples`) serves :func:`railhunt.continuation.simulate.simulate` given a compiled
+right-hand side (``SimulationSettings.compiled_rhs``).
 
 The C source is compiled once per machine with ``cc -O2`` into the directory of the compiled
 functions' own library, under a name carrying the hash of the source; :func:`load` returns
@@ -27,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["NativeRK4", "load", "C_SOURCE"]
+__all__ = ["NativeRK4", "load", "load_rhs", "C_SOURCE"]
 
 C_SOURCE = r"""
 #include <math.h>
@@ -123,6 +125,36 @@ int railhunt_rk4_variational(railhunt_call* f, railhunt_call* J, int n, int m, i
     free(mem);
     return err;
 }
+
+/* k output samples of plain RK4 (sub steps of h each) from x: out (k x n, sample by sample) gets
+   them and x the last; returns the samples done (k, or fewer when a state became non-finite, which
+   is not written), or -1 when f failed, -3 without memory */
+int railhunt_rk4_samples(railhunt_call* f, int n, int m, const double* p, double h, int sub, int k,
+                         double* x, double* out) {
+    int i, s, q, j, done = 0;
+    static const double a[4] = {0.0, 0.5, 0.5, 1.0}, b[4] = {1.0, 2.0, 2.0, 1.0};
+    double* mem = (double*)malloc(sizeof(double) * 3 * (size_t)n);
+    if (!mem) return -3;
+    double *xs = mem, *acc = xs + n, *k_ = acc + n;
+    for (i = 0; i < k; i++) {
+        for (s = 0; s < sub; s++) {
+            memset(acc, 0, (size_t)n * sizeof(double));
+            for (q = 0; q < 4; q++) {
+                if (q == 0) memcpy(xs, x, (size_t)n * sizeof(double));
+                else for (j = 0; j < n; j++) xs[j] = x[j] + (a[q] * h) * k_[j];
+                if (evaluate(f, xs, p, n, m)) { free(mem); return -1; }
+                memcpy(k_, f->out, (size_t)n * sizeof(double));
+                for (j = 0; j < n; j++) acc[j] += b[q] * k_[j];
+            }
+            for (j = 0; j < n; j++) x[j] += h / 6.0 * acc[j];
+        }
+        for (j = 0; j < n; j++) if (!isfinite(x[j])) { free(mem); return done; }
+        memcpy(out + (size_t)i * n, x, (size_t)n * sizeof(double));
+        done++;
+    }
+    free(mem);
+    return done;
+}
 """
 
 _REAL_P = ctypes.POINTER(ctypes.c_double)
@@ -135,23 +167,45 @@ class _Call(ctypes.Structure):
 
 
 class NativeRK4:
-    """The C loop bound to two compiled functions (``f`` and ``df/dx``, see :func:`load`)."""
+    """The C loops bound to compiled functions: ``f`` and, for :meth:`run`, ``df/dx`` (see :func:`load`)."""
 
     def __init__(self, lib: ctypes.CDLL, f_c: Any, J_c: Any, n: int, m: int) -> None:
         self._fn = lib.railhunt_rk4_variational
         self._fn.restype = ctypes.c_int
         self._fn.argtypes = [ctypes.POINTER(_Call), ctypes.POINTER(_Call), ctypes.c_int, ctypes.c_int, ctypes.c_int,
                              ctypes.c_double, _REAL_P, ctypes.c_int, _REAL_P, _REAL_P]
+        self._samples = lib.railhunt_rk4_samples
+        self._samples.restype = ctypes.c_int
+        self._samples.argtypes = [ctypes.POINTER(_Call), ctypes.c_int, ctypes.c_int, _REAL_P, ctypes.c_double,
+                                  ctypes.c_int, ctypes.c_int, _REAL_P, _REAL_P]
         self._keep = (f_c, J_c)  # the buffers the structures point into
-        self._f, self._J = _call(f_c), _call(J_c)
+        self._f = _call(f_c)
+        self._J = None if J_c is None else _call(J_c)
         self.n, self.m = n, m
 
     def run(self, x: np.ndarray, Phi: np.ndarray, tau: float, p: np.ndarray, par: int | None, steps: int) -> int:
         """Integrate ``x`` (n,) and ``Phi`` (n, ncol, Fortran order) in place; the C error code (0 = ok)."""
+        if self._J is None:
+            raise ValueError("this NativeRK4 has no Jacobian (load_rhs); use load")
         p = np.ascontiguousarray(p, dtype=float)
         return int(self._fn(ctypes.byref(self._f), ctypes.byref(self._J), self.n, self.m, int(steps), float(tau),
                             p.ctypes.data_as(_REAL_P), -1 if par is None else int(par),
                             x.ctypes.data_as(_REAL_P), Phi.ctypes.data_as(_REAL_P)))
+
+    def samples(self, x0: np.ndarray, p: np.ndarray, h: float, sub: int, k: int) -> tuple[np.ndarray, bool]:
+        """``k`` samples of plain RK4, ``sub`` steps of ``h`` (s) apart: ``(X (done, n), finished)``.
+
+        ``finished`` is False when a state became non-finite (X holds the samples before it).
+        Raises RuntimeError when the compiled f failed.
+        """
+        x = np.array(x0, dtype=float).reshape(-1)
+        p = np.ascontiguousarray(p, dtype=float)
+        out = np.empty((int(k), self.n))
+        done = int(self._samples(ctypes.byref(self._f), self.n, self.m, p.ctypes.data_as(_REAL_P), float(h), int(sub),
+                                 int(k), x.ctypes.data_as(_REAL_P), out.ctypes.data_as(_REAL_P)))
+        if done < 0:
+            raise RuntimeError(f"the compiled right-hand side failed in the RK4 loop (code {done})")
+        return out[:done], done == k
 
 
 def _call(fc: Any) -> _Call:
@@ -190,6 +244,18 @@ def _library(directory: Path) -> ctypes.CDLL | None:
     return lib
 
 
+def load_rhs(f_c: Any, n: int, m: int) -> NativeRK4 | None:
+    """The plain RK4 loop (:meth:`NativeRK4.samples`) for a compiled ``f_c`` (x, p -> xdot), or None (as :func:`load`)."""
+    if not _compatible(f_c) or f_c.outputs[0].size != n or len(f_c.inputs) != 2:
+        return None
+    lib = _library(Path(f_c.lib._name).resolve().parent)
+    return None if lib is None else NativeRK4(lib, f_c, None, n, m)
+
+
+def _compatible(fc: Any) -> bool:
+    return all(hasattr(fc, a) for a in ("_f", "_arg", "_res", "_iw_p", "_w_p", "inputs", "outputs", "lib"))
+
+
 def load(f_c: Any, J_c: Any, n: int, m: int) -> NativeRK4 | None:
     """The C loop for compiled ``f_c`` (x, p -> xdot) and ``J_c`` (x, p -> dense df/dx, column-major), or None.
 
@@ -197,8 +263,7 @@ def load(f_c: Any, J_c: Any, n: int, m: int) -> NativeRK4 | None:
     (entry point ``_f``, ``_arg``, ``_res``, ``_iw_p``, ``_w_p``, numpy ``inputs``/``outputs``, a
     ``lib`` whose file names the directory to compile into); anything else gives None.
     """
-    needed = ("_f", "_arg", "_res", "_iw_p", "_w_p", "inputs", "outputs", "lib")
-    if not all(hasattr(fc, a) for fc in (f_c, J_c) for a in needed):
+    if not (_compatible(f_c) and _compatible(J_c)):
         return None
     if J_c.outputs[0].size != n * n or f_c.outputs[0].size != n or len(f_c.inputs) != 2 or len(J_c.inputs) != 2:
         return None

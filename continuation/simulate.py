@@ -66,6 +66,11 @@ class SimulationSettings:
         CVODES step limit per sample interval.
     chunk : int
         Samples per integrator call (bounds memory; progress is reported per chunk).
+    compiled_rhs : object, optional
+        For ``"rk4"``: the same right-hand side compiled to C (e.g.
+        :class:`railhunt.model.codegen.CFunction` of ``f(x, p)``); the RK4 loop then runs in C
+        over it (:mod:`railhunt.continuation.native_rk4`) instead of CasADi's virtual machine.
+        The same scheme and step; ignored when it cannot be loaded.
     """
 
     method: str = "cvodes"
@@ -74,6 +79,7 @@ class SimulationSettings:
     max_step: float | None = None
     max_num_steps: int = 100_000
     chunk: int = 1000
+    compiled_rhs: Any = field(default=None, compare=False)
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -237,6 +243,21 @@ class _CasadiStepper(_Stepper):
         return np.asarray(out, float).reshape(self.problem.n, k).T
 
 
+class _NativeStepper(_Stepper):
+    """Plain RK4 in C over a compiled right-hand side (``SimulationSettings.compiled_rhs``)."""
+
+    def __init__(self, problem: Problem, settings: SimulationSettings, dt: float, native: Any) -> None:
+        self.problem, self.settings, self.dt, self._native = problem, settings, dt, native
+        h = dt if settings.max_step is None else settings.max_step
+        self.sub = max(1, int(np.ceil(dt / h - 1e-9)))
+
+    def __call__(self, x0: np.ndarray, p: np.ndarray, k: int) -> np.ndarray:
+        X, finished = self._native.samples(x0, p, self.dt / self.sub, self.sub, k)
+        if not finished:
+            raise _PartialFailure(X, "integration produced non-finite values")
+        return X
+
+
 class _ScipyStepper(_Stepper):
     def __init__(self, problem: Problem, settings: SimulationSettings, dt: float) -> None:
         self.problem, self.settings, self.dt = problem, settings, dt
@@ -274,6 +295,12 @@ _CACHE: "OrderedDict[tuple, tuple[ca.Function, _Stepper]]" = OrderedDict()
 
 
 def _stepper(problem: Problem, settings: SimulationSettings, dt: float) -> _Stepper:
+    if settings.method == "rk4" and settings.compiled_rhs is not None:
+        from railhunt.continuation.native_rk4 import load_rhs
+
+        native = load_rhs(settings.compiled_rhs, problem.n, problem.m)
+        if native is not None:
+            return _NativeStepper(problem, settings, dt, native)
     key = (id(problem.rhs), settings.method, settings.rtol, settings.atol, settings.max_step,
            settings.max_num_steps, float(dt))
     hit = _CACHE.get(key)

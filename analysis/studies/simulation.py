@@ -56,7 +56,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any, Callable, Protocol
 
 import numpy as np
@@ -363,6 +363,9 @@ def study(setup: Any, settings: SimulationSettings = SimulationSettings(),
     t_end, dt_out = settings.t_end, settings.dt_out
     sim = simulation_settings(settings.method, rtol=settings.rtol, atol=settings.atol, rk4_step=settings.rk4_step,
                               dt_out=dt_out)
+    if settings.method == "rk4" and getattr(setup, "f_c", None) is not None:
+        # the set-up's compiled f (backend "fast"): the RK4 loop in C instead of CasADi's virtual machine
+        sim = replace(sim, compiled_rhs=setup.f_c)
     p = setup.p(settings.speed_kmh)
     wall0 = time.perf_counter()
     tr = simulate(problem, x, p, t_end, dt_out, stop=_stop_condition(setup, settings, p), progress=progress,
