@@ -19,6 +19,11 @@
   the Hopf curves, and each row is these curves read by Newton at its value; a row they do
   not give is :func:`railhunt.analysis.studies.continuation.fold_speed` (one branch from the
   Hopf point per row, the ``"points"`` method), with the reason in its ``note``.
+* v_n in the paper's sense, the lowest speed of the large-amplitude (flange-contact) branch:
+  :func:`large_fold_rows` (``tables_4_5(large=True)``).  The large branch's fold at the nominal
+  (k_px, c_sx) on the quasi-elastic flange contact with laterally flexible rails
+  (:func:`large_branch_fold`, the whole diagram's steps) seeds fold-of-cycles curves in k_px and
+  c_sx on its own RK4 mesh, read by Newton at each row; a row they do not give has a note.
 
 The paper's nominal case of these tables has ``c_sx = 2.453e5`` N s/m (Appendix 2 prints
 2.89e5, the value in railhunt's data file), so the fixed parameter is set to it
@@ -37,6 +42,7 @@ from railhunt.analysis.modes import classify_mode
 from railhunt.analysis.paper import data as paper
 from railhunt.analysis.studies.continuation import (ContinuationStudySettings, _orbit_stats, _shooting, fold_speed,
                                                     locate_vehicle_hopf, study, vehicle_for)
+from railhunt.analysis.studies.diagram import DiagramSettings
 from railhunt.analysis.studies.linear import _critical_on, _speed_grid, hopf_curve, l1_robust, parameter_table
 from railhunt.analysis.vehicle_problem import VehicleSetup, vehicle_problem
 from railhunt.continuation import CurveSettings
@@ -48,7 +54,8 @@ from railhunt.model.errors import InputError
 from railhunt.model.params import Params, load_params, with_param
 from railhunt.model.units import kmh_to_ms, ms_to_kmh
 
-__all__ = ["tables_2_3", "tables_4_5", "paper_columns", "linear_table_by_curve", "TABLE_C_SX_NOMINAL",
+__all__ = ["tables_2_3", "tables_4_5", "large_fold_rows", "large_branch_fold", "large_table_settings", "flange_params",
+           "paper_columns", "linear_table_by_curve", "TABLE_C_SX_NOMINAL", "LARGE_AMPLITUDE_BAND",
            "TABLE_METHODS"]
 
 #: N s/m, c_sx of the nominal column of the paper's Tables 2-5 (the data file has Appendix 2's 2.89e5)
@@ -325,9 +332,23 @@ def _fold_curve_settings(hopf_settings: Codim2Settings, o: ContinuationStudySett
                                        max_steps=50))
 
 
+#: the fold-of-cycles curve's cycles must keep the seed's amplitude within these factors (small fold: a slide onto
+#: the Hopf point divides it by orders of magnitude)
+SMALL_AMPLITUDE_BAND = (0.2, 5.0)
+#: the same for the large-amplitude (flange) fold of about 8 mm: narrower, since the stable small cycles (about 2 mm)
+#: lie within the small fold's band
+LARGE_AMPLITUDE_BAND = (0.5, 2.0)
+
+
 def _fold_curves_of(setup: VehicleSetup, o: ContinuationStudySettings, seed: dict[str, Any], par2: str,
-                    values: np.ndarray, seed_amplitude_mm: float) -> tuple[dict[float, dict[str, Any]], dict[str, Any]]:
+                    values: np.ndarray, seed_amplitude_mm: float,
+                    amplitude_band: tuple[float, float] = SMALL_AMPLITUDE_BAND,
+                    x_scale: float = FOLD_CURVE_X_SCALE) -> tuple[dict[float, dict[str, Any]], dict[str, Any]]:
     """v_b and v_n at ``values`` of ``par2`` from the Hopf curve and the fold-of-cycles curve through the seed.
+
+    The fold-of-cycles curve is shot as ``o`` says (:func:`~railhunt.analysis.studies.continuation._shooting`:
+    ``o.steps`` RK4 steps, ``o.chord``), its states scaled by ``x_scale`` (one scale, state units); a reading whose
+    cycle's amplitude leaves ``amplitude_band`` times ``seed_amplitude_mm`` gets a ``note`` instead of numbers.
 
     Returns ``{value: {"v_b_kmh", "v_n_kmh", "amplitude_mm", "first_lyapunov"} or {"note": why}}`` and the
     curves' info.
@@ -346,7 +367,7 @@ def _fold_curves_of(setup: VehicleSetup, o: ContinuationStudySettings, seed: dic
     hopf_halves = [arclength_hopf_curve(pr, hopf, par2, _to_last(hopf_settings, vs, start_value, d), direction=d,
                                         at_values2=vs)
                    for d, vs in ((-1, lo), (1, hi)) if vs.size]
-    fold_settings = _fold_curve_settings(hopf_settings, o)
+    fold_settings = replace(_fold_curve_settings(hopf_settings, o), x_scale=x_scale)
     p_seed = pr.p0.copy()
     p_seed[0] = kmh_to_ms(seed["speed_kmh"])
     orbit = _Orbit(np.asarray(seed["x0"], float), float(seed["period_s"]), p_seed)
@@ -364,10 +385,13 @@ def _fold_curves_of(setup: VehicleSetup, o: ContinuationStudySettings, seed: dic
         p = pr.p0.copy()
         p[0], p[k2] = fr.value, fr.value2
         amplitude = _orbit_stats(flow, setup, fr.x, fr.period, p)["amplitude_mm"]
-        if not (0.2 * seed_amplitude_mm <= amplitude <= 5.0 * seed_amplitude_mm):
+        lo_f, hi_f = amplitude_band
+        if not (lo_f * seed_amplitude_mm <= amplitude <= hi_f * seed_amplitude_mm):
+            why = ("slid onto the Hopf point, which also solves the fold system" if amplitude < seed_amplitude_mm
+                   else "onto another branch")
             out[fr.value2] = {"note": f"the fold-of-cycles curve reached a cycle of {amplitude:.3g} mm at "
-                                      f"{par2} = {fr.value2:.6g}, far from the seed's {seed_amplitude_mm:.3g} mm "
-                                      "(slid onto the Hopf point, which also solves the fold system)"}
+                                      f"{par2} = {fr.value2:.6g}, outside {lo_f:g}-{hi_f:g} x the seed's "
+                                      f"{seed_amplitude_mm:.3g} mm ({why})"}
             continue
         out[fr.value2] = {"v_b_kmh": ms_to_kmh(hr.value), "v_n_kmh": ms_to_kmh(fr.value), "amplitude_mm": amplitude,
                           "first_lyapunov": hr.l1, "fold_frequency_hz": 1.0 / fr.period}
@@ -383,7 +407,7 @@ def tables_4_5(params: Params | None = None, gyros: Sequence[str] = ("both", "no
                k_px_values: Sequence[float] = (1.315e7, 1.370e7, 1.425e7),
                c_sx_values: Sequence[float] = (2.355e5, 2.453e5, 2.551e5),
                c_sx_nominal: float = TABLE_C_SX_NOMINAL, progress: bool = False, method: str = "curve",
-               **options: Any) -> dict[str, Any]:
+               large: bool = False, large_settings: DiagramSettings | None = None, **options: Any) -> dict[str, Any]:
     """The paper's Tables 4 and 5 recomputed: v_b (Hopf) and v_n (fold) next to the paper's values.
 
     Table 4 varies k_px at c_sx = ``c_sx_nominal`` (the paper's nominal 2.453e5 N s/m, not the
@@ -399,6 +423,12 @@ def tables_4_5(params: Params | None = None, gyros: Sequence[str] = ("both", "no
     :func:`~railhunt.analysis.studies.continuation.fold_speed`, and its ``note`` says why.
     ``method="points"``: :func:`fold_speed` at every row.  ``options`` are fields of
     :class:`~railhunt.analysis.studies.continuation.ContinuationStudySettings` (for both).
+
+    The fold of the small cycles is v_n as a fold of cycles, not the paper's v_n: the paper's is
+    the lowest speed of the large-amplitude (flange) branch.  With ``large=True`` every row also
+    gets that one, ``v_n_large_kmh`` (with ``large_amplitude_mm``, ``large_frequency_hz`` and
+    ``large_note``), from :func:`large_fold_rows` on the flange contact with ``large_settings``
+    (default :func:`large_table_settings`); its info is ``large_info``.
 
     Returns
     -------
@@ -462,5 +492,155 @@ def tables_4_5(params: Params | None = None, gyros: Sequence[str] = ("both", "no
 
     t4 = [row(g, k, c_sx_nominal, paper.TABLE4, k) for g in gyros for k in k_px_values]
     t5 = [row(g, k_px0, c, paper.TABLE5, c) for g in gyros for c in c_sx_values]
-    return {"table4": t4, "table5": t5, "c_sx_nominal": c_sx_nominal, "method": method, "curve_info": info,
+    out = {"table4": t4, "table5": t5, "c_sx_nominal": c_sx_nominal, "method": method, "curve_info": info}
+    if large:
+        lr = large_fold_rows(params, gyros, k_px_values, c_sx_values, c_sx_nominal, large_settings)
+        for name in ("table4", "table5"):
+            for r, q in zip(out[name], lr[name]):
+                assert (r["gyro"], r["k_px"], r["c_sx"]) == (q["gyro"], q["k_px"], q["c_sx"])
+                r.update({k: v for k, v in q.items() if k not in ("gyro", "k_px", "c_sx")})
+        out["large_info"] = lr["info"]
+    out["elapsed_s"] = time.perf_counter() - t0
+    return out
+
+
+# ---------------------------------------------------------------------------- v_n of the large-amplitude branch
+#: states scale of the fold-of-cycles curve through the large (about 8 mm) fold: the branch's displacement scale
+#: (ContinuationStudySettings.x_scale_m), not the small fold's :data:`FOLD_CURVE_X_SCALE`
+LARGE_FOLD_CURVE_X_SCALE = 1e-3
+#: km/h, the large branch's upper bound for the tables: above the 600 km/h start only its downward trace (to the
+#: fold) matters, so the upward trace takes one step
+LARGE_TABLE_VMAX_KMH = 610.0
+
+
+def large_table_settings(vmax_kmh: float = 450.0, **fields: Any) -> DiagramSettings:
+    """The whole diagram's settings for the large-branch v_n of Tables 4-5.
+
+    As the reproduction's Figure 8 (small branch to ``vmax_kmh``, a 6 mm disturbance at
+    600 km/h), but the large branch's upward trace ends at :data:`LARGE_TABLE_VMAX_KMH` and
+    only 2 points are traced past its fold: neither moves the first fold of the downward trace.  ``fields`` replace
+    other :class:`~railhunt.analysis.studies.diagram.DiagramSettings` fields.
+    """
+    kw = {"small": ContinuationStudySettings(vmax_kmh=vmax_kmh), "large_speed_kmh": 600.0, "large_y0_mm": 6.0,
+          "large_points_after_fold": 2, "large_vmax_kmh": LARGE_TABLE_VMAX_KMH, **fields}
+    return DiagramSettings(**kw)
+
+
+def flange_params(params: Params) -> Params:
+    """``params`` on the contact of the large-amplitude branch: the quasi-elastic two-point contact through the
+    flange on laterally flexible rails (the reproduction's ``FLANGE_CONTACT`` / ``FLANGE_RAIL_STIFFNESS``); a
+    parameter set that already chose the elastic contact keeps its rails."""
+    from railhunt.analysis.paper.reproduce import FLANGE_CONTACT, FLANGE_RAIL_STIFFNESS
+
+    if params.get("model") == FLANGE_CONTACT:
+        return params
+    return with_param(with_param(params, "model", FLANGE_CONTACT), "rail_lateral_stiffness", FLANGE_RAIL_STIFFNESS)
+
+
+def large_branch_fold(setup: VehicleSetup, settings: DiagramSettings) -> dict[str, Any]:
+    """The lowest fold of the large-amplitude branch with its orbit, by the whole diagram's own steps.
+
+    :func:`railhunt.analysis.studies.diagram.study` reports this fold without its state, so its
+    steps are run here: the small branch (whose largest cycle tells a large cycle from the small
+    one), the simulation from a large disturbance, and the large branch's shooting and downward
+    trace with its fold located (again on twice the mesh when its Floquet data fail the gate).
+    The same code as the diagram's: the same fold for the same ``settings``.
+
+    Returns
+    -------
+    dict
+        ``fold`` (the fold row with ``x0``, ``period_s``, ``speed_kmh``, ``amplitude_mm``,
+        ``status``, ``precision_kmh``; None when there is none), ``steps`` (RK4 steps per period
+        of the mesh the fold was located on), ``branch_steps`` (the branch's), ``refinement``,
+        ``note`` (why there is no fold, else ""), ``elapsed_s``.
+    """
+    from railhunt.analysis.studies import diagram
+
+    t0 = time.perf_counter()
+    small = study(setup, settings.small)
+    out: dict[str, Any] = {"fold": None, "steps": None, "branch_steps": None, "refinement": None, "note": ""}
+    if small.status in ("no_hopf", "start_failed"):
+        return {**out, "note": f"small branch: {small.message}", "elapsed_s": time.perf_counter() - t0}
+    small_max = max((r["amplitude_mm"] for r in small.rows), default=0.0)
+    cycle, rec = diagram._large_cycle(setup, settings, small_max)
+    if cycle is None:
+        return {**out, "note": rec["why"], "elapsed_s": time.perf_counter() - t0}
+    large = diagram._trace_large(setup, cycle[0], cycle[1], settings, None, False, t0)
+    steps = large["steps"]["steps_per_period"]
+    folds = [f for f in large["folds"] if f["status"] != "guess"]
+    refinement = large.get("fold_refinement")
+    out.update(branch_steps=steps, refinement=refinement)
+    if not folds:
+        why = (large["start"].get("message") if not large["rows"]
+               else large["traces"].get("down", {}).get("message", ""))
+        return {**out, "note": f"no fold of the large branch: {why}", "elapsed_s": time.perf_counter() - t0}
+    fold = min(folds, key=lambda f: f["speed_kmh"])
+    refined = refinement is not None and refinement.get("status") == "refined" and fold["speed_kmh"] == \
+        refinement.get("speed_kmh")
+    return {**out, "fold": fold, "steps": refinement["steps_per_period"] if refined else steps,
             "elapsed_s": time.perf_counter() - t0}
+
+
+def large_fold_rows(params: Params | None = None, gyros: Sequence[str] = ("both", "none"),
+                    k_px_values: Sequence[float] = (1.315e7, 1.370e7, 1.425e7),
+                    c_sx_values: Sequence[float] = (2.355e5, 2.453e5, 2.551e5),
+                    c_sx_nominal: float = TABLE_C_SX_NOMINAL, settings: DiagramSettings | None = None
+                    ) -> dict[str, Any]:
+    """v_n in the paper's sense, the fold of the large-amplitude (flange) branch, at the rows of Tables 4-5.
+
+    Per gyro case, on the flange contact (:func:`flange_params`) at the nominal (k_px of
+    ``params``, ``c_sx_nominal``): the large branch's fold (:func:`large_branch_fold`, the
+    whole diagram's steps with ``settings``, default :func:`large_table_settings`) seeds the
+    curves of folds of cycles in (speed, k_px) and (speed, c_sx)
+    (:func:`~railhunt.continuation.cycle_fold_curve.fold_of_cycles_curve`) on the mesh the fold
+    was located on (compiled RK4, Newton-chord shooting), and each row is a curve read by
+    Newton at its value.  A row the curves do not give, or whose cycle's amplitude leaves
+    :data:`LARGE_AMPLITUDE_BAND` times the seed's, has ``v_n_large_kmh`` NaN and a
+    ``large_note``; no row is filled in any other way.
+
+    Returns
+    -------
+    dict
+        ``table4`` / ``table5``: rows ``{gyro, k_px, c_sx, v_n_large_kmh, large_amplitude_mm,
+        large_frequency_hz, large_note}``; ``info`` per gyro: the seed fold (speed, amplitude,
+        period, status, precision, mesh), each curve's status and time, ``elapsed_s``.
+    """
+    params = flange_params(params if params is not None else load_params())
+    settings = settings if settings is not None else large_table_settings()
+    k_px0 = float(params.get("k_px"))
+    found: dict[tuple, dict[str, Any]] = {}
+    info: dict[str, Any] = {}
+    for g in gyros:
+        t0 = time.perf_counter()
+        setup = vehicle_for(params, g, settings.small, k_px=k_px0, c_sx=float(c_sx_nominal))
+        seed = large_branch_fold(setup, settings)
+        fold = seed["fold"]
+        info[g] = {"seed": {"note": seed["note"], "steps_per_period": seed["steps"],
+                            "branch_steps_per_period": seed["branch_steps"], "refinement": seed["refinement"],
+                            "elapsed_s": seed["elapsed_s"],
+                            **({k: fold[k] for k in ("speed_kmh", "amplitude_mm", "period_s", "frequency_hz",
+                                                    "status", "precision_kmh", "message")} if fold else {})}}
+        for par2, vals in (("k_px", k_px_values), ("c_sx", c_sx_values)):
+            if not len(vals):
+                continue
+            if fold is None:
+                by_value = {float(v): {"note": f"no large-branch fold at the nominal: {seed['note']}"} for v in vals}
+            else:
+                o = replace(settings.small, steps=int(seed["steps"]), chord=True, flow="compiled")
+                by_value, info[g][par2] = _fold_curves_of(
+                    setup, o, fold, par2, np.asarray(vals, float), fold["amplitude_mm"],
+                    amplitude_band=LARGE_AMPLITUDE_BAND, x_scale=LARGE_FOLD_CURVE_X_SCALE)
+            for v, r in by_value.items():
+                key = (g, round(v), round(c_sx_nominal)) if par2 == "k_px" else (g, round(k_px0), round(v))
+                found[key] = r
+        info[g]["elapsed_s"] = time.perf_counter() - t0
+
+    def row(g: str, k: float, c: float) -> dict[str, Any]:
+        r = found.get((g, round(k), round(c)), {"note": "not computed"})
+        return {"gyro": g, "k_px": k, "c_sx": c, "v_n_large_kmh": r.get("v_n_kmh", math.nan),
+                "large_amplitude_mm": r.get("amplitude_mm", math.nan),
+                "large_frequency_hz": r.get("fold_frequency_hz", math.nan), "large_note": r.get("note", "")}
+
+    return {"table4": [row(g, k, c_sx_nominal) for g in gyros for k in k_px_values],
+            "table5": [row(g, k_px0, c) for g in gyros for c in c_sx_values], "info": info,
+            "settings": settings.to_json()}
