@@ -422,6 +422,6 @@ def _build(params: Params, gyro: str, symbolic: tuple[str, ...], backend: str, b
         J_c = CFunction(comp.so_path, "railhunt_vehicle_fj_jac")
     compile_s = time.perf_counter() - t0
     problem = Problem(rhs, np.zeros(vehicle.n_states), vehicle.p(kmh_to_ms(speed_kmh)), vehicle.par_names,
-                      vehicle.state_names)
+                      vehicle.state_names, compiled_rhs=f_c)
     return VehicleSetup(vehicle=vehicle, problem=problem, params=params, gyro=gyro, backend=backend,
                         symbolic=symbolic, f_c=f_c, J_c=J_c, compile_s=compile_s)

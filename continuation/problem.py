@@ -38,6 +38,11 @@ class Problem:
         Names of the entries of ``p``.
     state_names : sequence of str, length n, optional
         Names of the states (for reports); defaults to ``x0 … x{n-1}``.
+    compiled_rhs : object, optional
+        The same ``rhs`` compiled to C, as :func:`railhunt.continuation.native_rk4.load_rhs`
+        takes it (e.g. :class:`railhunt.model.codegen.CFunction`): loops that evaluate ``f``
+        many times (the RK4 of :func:`~railhunt.continuation.simulate.simulate`) then run in C.
+        Never used for derivatives.
     """
 
     rhs: ca.Function
@@ -45,6 +50,7 @@ class Problem:
     p0: np.ndarray
     par_names: tuple[str, ...]
     state_names: tuple[str, ...] = field(default=())
+    compiled_rhs: object = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         if self.rhs.n_in() != 2 or self.rhs.n_out() < 1:
@@ -119,11 +125,11 @@ class Problem:
 
     def with_params(self, **values: float) -> "Problem":
         """A copy of the problem with other reference parameter values."""
-        return Problem(self.rhs, self.x0, self.params(**values), self.par_names, self.state_names)
+        return Problem(self.rhs, self.x0, self.params(**values), self.par_names, self.state_names, self.compiled_rhs)
 
     def with_x0(self, x0: Sequence[float]) -> "Problem":
         """A copy of the problem with another reference state."""
-        return Problem(self.rhs, np.asarray(x0, float), self.p0, self.par_names, self.state_names)
+        return Problem(self.rhs, np.asarray(x0, float), self.p0, self.par_names, self.state_names, self.compiled_rhs)
 
     # ------------------------------------------------------------------ symbolics
     @cached_property

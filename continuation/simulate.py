@@ -66,11 +66,11 @@ class SimulationSettings:
         CVODES step limit per sample interval.
     chunk : int
         Samples per integrator call (bounds memory; progress is reported per chunk).
-    compiled_rhs : object, optional
-        For ``"rk4"``: the same right-hand side compiled to C (e.g.
-        :class:`railhunt.model.codegen.CFunction` of ``f(x, p)``); the RK4 loop then runs in C
-        over it (:mod:`railhunt.continuation.native_rk4`) instead of CasADi's virtual machine.
-        The same scheme and step; ignored when it cannot be loaded.
+
+    With ``"rk4"`` and a problem that carries its right-hand side compiled to C
+    (``Problem.compiled_rhs``), the RK4 loop runs in C over it
+    (:mod:`railhunt.continuation.native_rk4`) instead of CasADi's virtual machine: the same
+    scheme and step.
     """
 
     method: str = "cvodes"
@@ -79,7 +79,6 @@ class SimulationSettings:
     max_step: float | None = None
     max_num_steps: int = 100_000
     chunk: int = 1000
-    compiled_rhs: Any = field(default=None, compare=False)
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -244,7 +243,7 @@ class _CasadiStepper(_Stepper):
 
 
 class _NativeStepper(_Stepper):
-    """Plain RK4 in C over a compiled right-hand side (``SimulationSettings.compiled_rhs``)."""
+    """Plain RK4 in C over the problem's compiled right-hand side (``Problem.compiled_rhs``)."""
 
     def __init__(self, problem: Problem, settings: SimulationSettings, dt: float, native: Any) -> None:
         self.problem, self.settings, self.dt, self._native = problem, settings, dt, native
@@ -295,10 +294,10 @@ _CACHE: "OrderedDict[tuple, tuple[ca.Function, _Stepper]]" = OrderedDict()
 
 
 def _stepper(problem: Problem, settings: SimulationSettings, dt: float) -> _Stepper:
-    if settings.method == "rk4" and settings.compiled_rhs is not None:
+    if settings.method == "rk4" and problem.compiled_rhs is not None:
         from railhunt.continuation.native_rk4 import load_rhs
 
-        native = load_rhs(settings.compiled_rhs, problem.n, problem.m)
+        native = load_rhs(problem.compiled_rhs, problem.n, problem.m)
         if native is not None:
             return _NativeStepper(problem, settings, dt, native)
     key = (id(problem.rhs), settings.method, settings.rtol, settings.atol, settings.max_step,

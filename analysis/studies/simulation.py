@@ -47,8 +47,11 @@ Backends (measured on the nominal vehicle, gyro "none", 650 km/h, 2 cores)
 ----------------------------------------------------------------------------
 CVODES: CasADi SX virtual machine 1.48 s, compiled C 1.65 s for 2 simulated seconds on the
 limit cycle: no gain, so ``backend="auto"`` uses ``"sx"`` (no compile).  RK4 with
-h = 1e-4 s: SX 2.9 s, C 0.5 s per simulated second, so ``"auto"`` uses ``"c"`` for RK4
-(the compiled library is cached on disk; a cold build takes minutes, loading ~30 s).
+h = 1e-4 s: SX 2.9 s, C 0.5 s per simulated second as a CasADi external; with the set-up
+backend ``"fast"`` the whole RK4 loop runs in C over the compiled f
+(:mod:`railhunt.continuation.native_rk4`; elastic contact in flange hunting at 600 km/h: 0.16 s
+per simulated second against 0.77 s on the SX virtual machine), so ``"auto"`` uses ``"fast"``
+for RK4 (the compiled library is cached on disk; a cold build takes about 15 s).
 :func:`resolve_backend` makes that choice for the caller, who passes it to
 :func:`~railhunt.analysis.vehicle_problem.vehicle_problem`.
 """
@@ -56,7 +59,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from typing import Any, Callable, Protocol
 
 import numpy as np
@@ -88,12 +91,12 @@ BACKENDS = ("auto", "sx", "c")
 
 
 def resolve_backend(backend: str, method: str) -> str:
-    """The backend ``"auto"`` stands for: ``"sx"`` for CVODES, ``"c"`` for RK4 (see module doc)."""
+    """The set-up backend ``"auto"`` stands for: ``"sx"`` for CVODES, ``"fast"`` for RK4 (see module doc)."""
     if backend not in BACKENDS:
         raise InputError("backend", None, f"must be one of {', '.join(BACKENDS)}, got {backend!r}")
     if backend != "auto":
         return backend
-    return "c" if method == "rk4" else "sx"
+    return "fast" if method == "rk4" else "sx"
 
 
 def contact_bounds(vehicle: Any):
@@ -363,9 +366,6 @@ def study(setup: Any, settings: SimulationSettings = SimulationSettings(),
     t_end, dt_out = settings.t_end, settings.dt_out
     sim = simulation_settings(settings.method, rtol=settings.rtol, atol=settings.atol, rk4_step=settings.rk4_step,
                               dt_out=dt_out)
-    if settings.method == "rk4" and getattr(setup, "f_c", None) is not None:
-        # the set-up's compiled f (backend "fast"): the RK4 loop in C instead of CasADi's virtual machine
-        sim = replace(sim, compiled_rhs=setup.f_c)
     p = setup.p(settings.speed_kmh)
     wall0 = time.perf_counter()
     tr = simulate(problem, x, p, t_end, dt_out, stop=_stop_condition(setup, settings, p), progress=progress,

@@ -61,15 +61,18 @@ def test_native_rk4_loop_equals_the_numpy_loop(fv):
 
 
 def test_native_rk4_simulation_equals_casadi_rk4(fv):
-    """simulate(method='rk4') with the compiled f (SimulationSettings.compiled_rhs: the C loop) and with
-    CasADi's RK4 graph on the SX virtual machine: the same scheme and step, so the same samples."""
+    """simulate(method='rk4') with the compiled f (Problem.compiled_rhs: the C loop) and with CasADi's
+    RK4 graph on the SX virtual machine: the same scheme and step, so the same samples."""
+    from dataclasses import replace
+
     from railhunt.continuation.simulate import SimulationSettings, simulate
+    assert fv.problem.compiled_rhs is fv.f_c
     x0 = np.zeros(fv.problem.n)
     x0[fv.index("y_w1")] = 3e-3
     p = fv.p(350.0)
-    casadi_run = simulate(fv.problem, x0, p, 0.2, 0.01, settings=SimulationSettings(method="rk4", max_step=2.5e-4))
-    c_run = simulate(fv.problem, x0, p, 0.2, 0.01,
-                     settings=SimulationSettings(method="rk4", max_step=2.5e-4, compiled_rhs=fv.f_c))
+    rk4 = SimulationSettings(method="rk4", max_step=2.5e-4)
+    casadi_run = simulate(replace(fv.problem, compiled_rhs=None), x0, p, 0.2, 0.01, settings=rk4)
+    c_run = simulate(fv.problem, x0, p, 0.2, 0.01, settings=rk4)
     assert c_run.status == casadi_run.status == "finished"
     np.testing.assert_allclose(c_run.t, casadi_run.t, rtol=0, atol=0)
     assert np.max(np.abs(c_run.x - casadi_run.x)) <= 1e-13 * np.max(np.abs(casadi_run.x))
