@@ -18,7 +18,9 @@ Sections (paper item -> railhunt computation; its parts):
 * what_reproduces: which contact or equation assumption gives the paper's 541.5 / 631 km/h;
 * figure8: the bifurcation diagram by periodic-orbit continuation and by True's ramp method;
   a part per gyro case;
-* tables45: Tables 4-5 (v_b = Hopf speed, v_n = fold of cycles); a part per gyro case;
+* tables45: Tables 4-5 (v_b = Hopf speed, v_n = fold of the small cycles and, in the full run at every
+  row, the paper's v_n: the fold of the large-amplitude branch; --quick: that one only at the nominal
+  row, from figure8); a part per gyro case;
 * simulations: Figures 9-15 (phase portraits, gyro x/z/none comparison, yaw moments) at the
   paper's speeds (600, 690 km/h) and at two speeds of railhunt's own diagram (one in --quick; after figure8's
   gyro-"none" part, whose Hopf speed they are taken from); a part per speed.
@@ -65,7 +67,8 @@ class ReproduceOptions:
     11 values) or "ends" (first, nominal, last); conicities : equivalent conicities of the map;
     continuation_vmax_kmh : km/h, end of the small-amplitude branch; brute_force : (vmin, vmax,
     step) km/h of the ramp; brute_force_t_settle : s per ramp speed (None: railhunt's default);
-    tables45_full : all three values per table row (else the nominal one); sim_t_end : s of
+    tables45_full : all three values per table row, each with the large-branch v_n (else the nominal
+    row, whose large-branch v_n comes from figure8); sim_t_end : s of
     each time history; gyro_cases : of the linear and nonlinear sections; large_points_after_fold :
     points of Figure 8's unstable large branch traced past its fold; large_steps_max,
     large_trivial_tol : finest RK4 mesh (steps per period) of the large branch and the start
@@ -396,10 +399,15 @@ def _figure8(ctx: _Context, g: str):
 
 
 def _tables45(ctx: _Context, g: str):
-    from railhunt.analysis.paper.tables import tables_4_5
+    """Tables 4-5 for one gyro case; the full set also gets the large-branch v_n at every row (on the flange
+    contact, Figure 8's large-branch settings; --quick: the nominal row's comes from Figure 8 alone)."""
+    from railhunt.analysis.paper.tables import large_table_settings, tables_4_5
 
-    kw = {} if ctx.options.tables45_full else {"k_px_values": (1.37e7,), "c_sx_values": (2.453e5,)}
-    return tables_4_5(ctx.params, gyros=(g,), **kw), {}
+    if not ctx.options.tables45_full:
+        return tables_4_5(ctx.params, gyros=(g,), k_px_values=(1.37e7,), c_sx_values=(2.453e5,)), {}
+    large = large_table_settings(ctx.options.continuation_vmax_kmh, large_steps_max=ctx.options.large_steps_max,
+                                 large_trivial_tol=ctx.options.large_trivial_tol)
+    return tables_4_5(ctx.params, gyros=(g,), large=True, large_settings=large), {}
 
 
 def own_speeds_kmh(hopf_speed_kmh: float | None, tags: tuple[str, ...]) -> dict[str, float]:
@@ -804,23 +812,50 @@ def _report_tables45(rep, sec, figure8=None):
     res = _opened(rep, "Tables 4 and 5: Hopf speed v_b and nonlinear critical speed v_n", sec, "Tables 4-5")
     if res is None:
         return
-    # v_n in the paper's sense is the fold of the large-amplitude branch; it comes from the whole diagram, which
-    # Figure 8 computes at the nominal k_px and c_sx (the other rows would need a diagram each)
+    # v_n in the paper's sense is the fold of the large-amplitude branch: in the full run every row has it
+    # (v_n_large_kmh, the fold-of-cycles curve through the large branch's fold); otherwise the nominal row's
+    # comes from Figure 8's whole diagram and the others are not computed
     large = _get(figure8, "result", "large_amplitude_fold_kmh", default={}) or {}
     nominal = {"k_px": paper.PAPER_NOMINAL.get("k_px"), "c_sx": paper.PAPER_NOMINAL.get("c_sx")}
+    notes = []
     for name, par in (("table4", "k_px"), ("table5", "c_sx")):
         rows = []
         for r in res.get(name, []):
             at_nominal = nominal[par] is not None and math.isclose(float(r.get(par)), float(nominal[par]), rel_tol=1e-9)
-            v_large = large.get(r.get("gyro")) if at_nominal else None
-            found = isinstance(v_large, (int, float)) and math.isfinite(v_large)
-            rows.append([f"{r.get(par):.4g}", r.get("gyro"), r.get("v_b_kmh"), r.get("v_n_kmh"),
-                         v_large if found else ("none found" if at_nominal and r.get("gyro") in large
-                                                else "not computed"),
+            if "v_n_large_kmh" in r:
+                v_large = r["v_n_large_kmh"]
+                found = isinstance(v_large, (int, float)) and math.isfinite(v_large)
+                if not found:
+                    notes.append(f"Table {name[-1]}, {par} = {r.get(par):.4g}, gyro {r.get('gyro')}: "
+                                 f"{r.get('large_note') or 'no value'}")
+                cell = v_large if found else "none (see note)"
+            else:
+                v_large = large.get(r.get("gyro")) if at_nominal else None
+                found = isinstance(v_large, (int, float)) and math.isfinite(v_large)
+                cell = v_large if found else ("none found" if at_nominal and r.get("gyro") in large
+                                              else "not computed")
+            rows.append([f"{r.get(par):.4g}", r.get("gyro"), r.get("v_b_kmh"), r.get("v_n_kmh"), cell,
                          r.get("paper_v_b_kmh"), r.get("paper_v_n_kmh"), r.get("status")])
         rep.paragraph(f"Table {name[-1]} ({par}):")
-        rep.table([par, "gyro", "railhunt v_b", "railhunt fold of the small branch",
-                   "railhunt v_n = fold of the large branch", "paper v_b", "paper v_n", "status"], rows, digits=2)
+        rep.table([par, "gyro", "railhunt v_b", "railhunt v_n, fold of the small branch",
+                   "railhunt v_n, fold of the large branch", "paper v_b", "paper v_n", "status"], rows, digits=2)
+    full = any("v_n_large_kmh" in r for name in ("table4", "table5") for r in res.get(name, []))
+    rep.paragraph(
+        "Which v_n is the paper's: the paper's nonlinear critical speed (Tables 4-5) is the lowest speed of the "
+        "large-amplitude (flange-contact) hunting branch, so it corresponds to the column \"fold of the large "
+        "branch\". The column \"fold of the small branch\" is the fold of the unstable small cycles born at the "
+        "subcritical Hopf point (rigid contact tables, 200 RK4 steps per period): a fold of cycles too, but only a few "
+        "thousandths of a km/h below v_b, so it is not the paper's v_n. "
+        + ("The large-branch fold of every row is the curve of folds of cycles in (speed, k_px) or (speed, c_sx) "
+           "through the large branch's fold at the nominal row (the whole diagram's large branch on the "
+           f"quasi-elastic flange contact with laterally flexible rails, {FLANGE_RAIL_STIFFNESS:.3g} N/m per rail), "
+           "read by Newton at the row's value on the fold's RK4 mesh; a row the curve does not give says why."
+           if full else
+           "Only the nominal row's large-branch fold is computed here (from Figure 8); the full run reads every "
+           "row off the curve of folds of cycles through it.")
+        + " v_b here is the Hopf speed of the rigid contact tables.")
+    for n in notes:
+        rep.paragraph(n)
 
 
 def _report_simulations(rep, out, sec, options: ReproduceOptions):
