@@ -366,7 +366,7 @@ def _refine_fold_mesh(setup: VehicleSetup, traced: dict[str, Any], down: Continu
 
     The step count is chosen at the start orbit (``large_speed_kmh``), and the trivial multiplier's
     error grows towards the fold (LMA/60E1 with flexible rails: 1.2e-4 at 600 km/h, 1.8e-3 at the fold
-    with 1600 steps).  The branch is shot again on ``2 steps`` at its point two steps before the fold
+    with 1600 steps).  The branch is shot again on ``2 steps`` at its last point before the fold
     and traced through it; the fold found there replaces the coarse one in ``folds`` (in place) when
     it is located (:data:`~railhunt.continuation.events.LOCATED`).  Returns a record (steps, status,
     message, the coarse fold's speed and status).
@@ -385,7 +385,7 @@ def _refine_fold_mesh(setup: VehicleSetup, traced: dict[str, Any], down: Continu
     if steps > o.large_steps_max:
         return {**record, "status": "skipped", "message": f"{steps} steps per period exceed large_steps_max"}
     branch = traced["branch"]
-    before = max(0, coarse["index"] - 2)
+    before = max(0, coarse["index"] - 1)
     # half the coarse trace's step there: two or three fine points reach the fold
     ds = float(branch.ds[min(before + 1, len(branch.ds) - 1)]) / 2
     fine = replace(down, steps=steps, ds=min(down.ds_max, max(down.ds_min, ds)), points_after_fold=1)
