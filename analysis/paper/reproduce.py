@@ -194,9 +194,11 @@ def _compute(ctx: _Context, part: _Part, key: dict) -> dict[str, Any]:
 
 def _compiled_rk4(ctx: _Context, gyro: str) -> float:
     """Build (or load from the disk cache) the compiled right-hand side of the time histories; seconds spent."""
+    from railhunt.analysis.studies import simulation
     from railhunt.analysis.vehicle_problem import vehicle_problem
 
-    return vehicle_problem(_flange_params(ctx.params), gyro, backend="c").compile_s
+    # the backend the RK4 time histories resolve to (their C loop runs over its compiled f)
+    return vehicle_problem(_flange_params(ctx.params), gyro, backend=simulation.resolve_backend("auto", "rk4")).compile_s
 
 
 def _merge(results: list[dict]) -> dict[str, Any]:
@@ -427,8 +429,9 @@ def _simulations(ctx: _Context, tag: str, v: float):
     from railhunt.analysis.vehicle_problem import vehicle_problem
 
     p = _flange_params(ctx.params)
-    # RK4 (h = 1e-4 s, the paper's scheme) on the compiled right-hand side (5x the SX virtual machine; built once
-    # per gyro option by _compiled_rk4 before the parts start): in flange contact CVODES takes tiny steps
+    # RK4 (h = 1e-4 s, the paper's scheme) in C over the compiled right-hand side (about 5x the SX virtual
+    # machine; built once per gyro option by _compiled_rk4 before the parts start): in flange contact CVODES
+    # takes tiny steps
     settings = simulation.SimulationSettings(speed_kmh=v, y0_mm=DISTURBANCES_MM["small"], t_end=ctx.options.sim_t_end,
                                              method="rk4")
     backend = simulation.resolve_backend("auto", settings.method)
