@@ -332,6 +332,10 @@ def _fold_curve_settings(hopf_settings: Codim2Settings, o: ContinuationStudySett
                                        max_steps=50))
 
 
+#: pseudo-arclength step of the large fold's curves: over a table's +-4 % in k_px or c_sx the flange cycle's fold
+#: moves by 5 km/h along a nearly straight curve, so long steps reach the rows; each curve point costs about eight
+#: flow Jacobians on the 1600-step mesh, and the rows are Newton readings to tolerance either way
+LARGE_FOLD_CURVE_DS = 0.6
 #: the fold-of-cycles curve's cycles must keep the seed's amplitude within these factors (small fold: a slide onto
 #: the Hopf point divides it by orders of magnitude)
 SMALL_AMPLITUDE_BAND = (0.2, 5.0)
@@ -343,11 +347,13 @@ LARGE_AMPLITUDE_BAND = (0.5, 2.0)
 def _fold_curves_of(setup: VehicleSetup, o: ContinuationStudySettings, seed: dict[str, Any], par2: str,
                     values: np.ndarray, seed_amplitude_mm: float,
                     amplitude_band: tuple[float, float] = SMALL_AMPLITUDE_BAND,
-                    x_scale: float = FOLD_CURVE_X_SCALE) -> tuple[dict[float, dict[str, Any]], dict[str, Any]]:
+                    x_scale: float = FOLD_CURVE_X_SCALE, ds: float | None = None
+                    ) -> tuple[dict[float, dict[str, Any]], dict[str, Any]]:
     """v_b and v_n at ``values`` of ``par2`` from the Hopf curve and the fold-of-cycles curve through the seed.
 
     The fold-of-cycles curve is shot as ``o`` says (:func:`~railhunt.analysis.studies.continuation._shooting`:
-    ``o.steps`` RK4 steps, ``o.chord``), its states scaled by ``x_scale`` (one scale, state units); a reading whose
+    ``o.steps`` RK4 steps, ``o.chord``), its states scaled by ``x_scale`` (one scale, state units), with
+    pseudo-arclength steps ``ds`` (first and largest; default :func:`_fold_curve_settings`'); a reading whose
     cycle's amplitude leaves ``amplitude_band`` times ``seed_amplitude_mm`` gets a ``note`` instead of numbers.
 
     Returns ``{value: {"v_b_kmh", "v_n_kmh", "amplitude_mm", "first_lyapunov"} or {"note": why}}`` and the
@@ -368,6 +374,8 @@ def _fold_curves_of(setup: VehicleSetup, o: ContinuationStudySettings, seed: dic
                                         at_values2=vs)
                    for d, vs in ((-1, lo), (1, hi)) if vs.size]
     fold_settings = replace(_fold_curve_settings(hopf_settings, o), x_scale=x_scale)
+    if ds is not None:
+        fold_settings = replace(fold_settings, curve=replace(fold_settings.curve, ds=ds, ds_max=ds))
     p_seed = pr.p0.copy()
     p_seed[0] = kmh_to_ms(seed["speed_kmh"])
     orbit = _Orbit(np.asarray(seed["x0"], float), float(seed["period_s"]), p_seed)
@@ -629,7 +637,7 @@ def large_fold_rows(params: Params | None = None, gyros: Sequence[str] = ("both"
                 o = replace(settings.small, steps=int(seed["steps"]), chord=True, flow="compiled")
                 by_value, info[g][par2] = _fold_curves_of(
                     setup, o, fold, par2, np.asarray(vals, float), fold["amplitude_mm"],
-                    amplitude_band=LARGE_AMPLITUDE_BAND, x_scale=LARGE_FOLD_CURVE_X_SCALE)
+                    amplitude_band=LARGE_AMPLITUDE_BAND, x_scale=LARGE_FOLD_CURVE_X_SCALE, ds=LARGE_FOLD_CURVE_DS)
             for v, r in by_value.items():
                 key = (g, round(v), round(c_sx_nominal)) if par2 == "k_px" else (g, round(k_px0), round(v))
                 found[key] = r
