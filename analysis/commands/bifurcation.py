@@ -91,9 +91,9 @@ def run(args: argparse.Namespace) -> dict:
     folder = out_dir(args)
     args.interrupt_note = _interrupt_note(args.method, folder)
     if args.method == "brute-force":
-        from railhunt.analysis.studies.brute_force import BruteForceSettings
+        from railhunt.analysis.studies.brute_force import BruteForceSettings, integration_method
 
-        opts: dict[str, Any] = {}
+        opts: dict[str, Any] = {"method": integration_method(params)}
         if args.t_settle is not None:
             opts["t_settle"] = args.t_settle
         if args.window is not None:

@@ -67,6 +67,8 @@ class ReproduceOptions:
     11 values) or "ends" (first, nominal, last); conicities : equivalent conicities of the map;
     continuation_vmax_kmh : km/h, end of the small-amplitude branch; brute_force : (vmin, vmax,
     step) km/h of the ramp; brute_force_t_settle : s per ramp speed (None: railhunt's default);
+    brute_force_flange : the ramp on the flange contact of the continuation (RK4; up into flange hunting and
+    down out of it) rather than on the rigid one-point tables (--quick);
     tables45_full : all three values per table row, each with the large-branch v_n (else the nominal
     row, whose large-branch v_n comes from figure8); sim_t_end : s of
     each time history; gyro_cases : of the linear and nonlinear sections; large_points_after_fold :
@@ -82,8 +84,9 @@ class ReproduceOptions:
     table_values: str = "paper"
     conicities: tuple[float, ...] = (0.01, 0.02, 0.03, 0.045, 0.06, 0.1, 0.15, 0.2, 0.3, 0.4, 0.5)
     continuation_vmax_kmh: float = 450.0
-    brute_force: tuple[float, float, float] = (250.0, 450.0, 5.0)
+    brute_force: tuple[float, float, float] = (250.0, 460.0, 10.0)
     brute_force_t_settle: float | None = None
+    brute_force_flange: bool = True
     tables45_full: bool = True
     sim_t_end: float = 20.0
     gyro_cases: tuple[str, ...] = ("none", "both")
@@ -96,7 +99,8 @@ class ReproduceOptions:
     def quick_set() -> "ReproduceOptions":
         return ReproduceOptions(quick=True, sweep_n=41, table_values="ends", conicities=(0.02, 0.1, 0.3),
                                 continuation_vmax_kmh=340.0, brute_force=(280.0, 330.0, 10.0),
-                                brute_force_t_settle=20.0, tables45_full=False, sim_t_end=8.0,
+                                brute_force_t_settle=20.0, brute_force_flange=False, tables45_full=False,
+                                sim_t_end=8.0,
                                 large_points_after_fold=3, large_steps_max=800, large_trivial_tol=1e-3,
                                 own_speeds=("railhunt_above_hopf",))
 
@@ -357,19 +361,22 @@ def _figure8(ctx: _Context, g: str):
     from railhunt.analysis.commands.bifurcation import brute_force_run, continuation_run
     from railhunt.analysis.plots.bifurcation import plot_bifurcation
     from railhunt.analysis.studies.brute_force import STORE_FILE, BruteForceSettings
+    from railhunt.analysis.studies.brute_force import integration_method as brute_force_method
     from railhunt.analysis.studies.continuation import ContinuationStudySettings
     from railhunt.analysis.studies.diagram import DiagramSettings
     from railhunt.model.errors import InputError
 
     p = _flange_params(ctx.params)
-    # the ramp keeps the rigid tables: above the Neimark-Sacker speed its runs reach the flange, where CVODES
-    # crawls with the elastic contact; with the rigid tables they stop at the table's end at once
-    p_ramp = _paper_params(ctx.params)
+    # the full run ramps on the continuation's flange contact (RK4 in C: up into flange hunting and back down
+    # out of it, brute_force.integration_method); --quick keeps the rigid tables, whose short ramp near the Hopf
+    # speed stops at the table's end above the Neimark-Sacker speed
+    p_ramp = p if ctx.options.brute_force_flange else _paper_params(ctx.params)
     vmin, vmax, step = ctx.options.brute_force
     folder = ctx.out / "figure8" / g
     folder.mkdir(parents=True, exist_ok=True)
     bf_kw = {} if ctx.options.brute_force_t_settle is None else {"t_settle": ctx.options.brute_force_t_settle}
-    bf_settings = BruteForceSettings(vmin_kmh=vmin, vmax_kmh=vmax, step_kmh=step, **bf_kw)
+    bf_settings = BruteForceSettings(vmin_kmh=vmin, vmax_kmh=vmax, step_kmh=step,
+                                     method=brute_force_method(p_ramp), **bf_kw)
     try:  # continue an interrupted ramp of the same settings
         bf = brute_force_run(p_ramp, g, bf_settings, folder, resume=(folder / STORE_FILE).exists())
     except InputError:  # a stored ramp of other settings: start afresh
@@ -381,7 +388,8 @@ def _figure8(ctx: _Context, g: str):
         small=small, large_speed_kmh=600.0, large_y0_mm=DISTURBANCES_MM["large"],
         large_points_after_fold=ctx.options.large_points_after_fold, large_steps_max=ctx.options.large_steps_max,
         large_trivial_tol=ctx.options.large_trivial_tol))
-    res = {"hopf_speed_kmh": {g: co.get("hopf_speed_kmh")},
+    ramp_contact = f"the {FLANGE_CONTACT} contact, RK4" if ctx.options.brute_force_flange else "the rigid tables"
+    res = {"ramp_contact": {g: ramp_contact}, "hopf_speed_kmh": {g: co.get("hopf_speed_kmh")},
            "nonlinear_critical_speed_kmh": {g: co.get("nonlinear_critical_speed_kmh")},
            "large_amplitude_fold_kmh": {g: co.get("large_amplitude_fold_kmh")},
            "continuation": {g: {k: co.get(k) for k in ("hopf_speed_kmh", "nonlinear_critical_speed_kmh", "folds",
@@ -796,9 +804,11 @@ def _report_figure8(rep, out, sec):
         "170 km/h below v_b) is not reproduced: that is the case on rigid rails. Here the rails are laterally "
         f"flexible ({FLANGE_RAIL_STIFFNESS:.3g} N/m per rail, in series with the contact), the flange-contact cycle "
         "exists, and its branch folds below the linear critical speed, as in the paper. True's ramp method agrees with "
-        "the continuation on the stable branch; near the Hopf speed its v_b and v_n are biased low by a few km/h, "
-        "because the oscillation there decays too slowly to be told from a cycle within a finite run (critical "
-        "slowing down) - the exact methods do not have that limit.")
+        "the continuation on the stable branches: on the flange contact (the full run) its up ramp follows the small "
+        "cycles, jumps to flange hunting above the Neimark-Sacker speed, and its down ramp stays in flange hunting "
+        "until it returns to rest within one step below the large branch's fold; its v_b and v_n are biased low by "
+        "up to a step, since near a Hopf point or a fold of cycles the motion changes too slowly to be told from a "
+        "cycle within a finite run (critical slowing down) - the exact methods do not have that limit.")
     for g in res["continuation"]:
         co = res["continuation"][g]
         sp = co.get("special_points") or []
@@ -806,9 +816,9 @@ def _report_figure8(rep, out, sec):
                           if isinstance(s.get('speed_kmh', s.get('p')), (int, float)) else str(s.get("kind")) for s in sp)
         rep.paragraph(f"gyro {g}: {co.get('message') or ''} Special points: {kinds or 'none'}. "
                       f"Ramp: {res['brute_force'][g].get('message') or ''}")
+        ramp_on = (res.get("ramp_contact") or {}).get(g, "the rigid tables")
         _figure(rep, out, sec, f"fig8_{g}", f"Figure 8 (gyro {g}): continuation with the elastic contact (stable "
-                                            "solid, unstable dashed) and True's ramp method with the rigid tables "
-                                            "(markers)")
+                                            f"solid, unstable dashed) and True's ramp method on {ramp_on} (markers)")
 
 
 def _report_tables45(rep, sec, figure8=None):

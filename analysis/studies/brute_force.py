@@ -58,8 +58,8 @@ from railhunt.analysis.studies.simulation import (DEFAULT_ZERO_TOL, METHODS, con
 from railhunt.model.errors import InputError
 from railhunt.model.units import kmh_to_ms, ms_to_kmh
 
-__all__ = ["BruteForceSettings", "BruteForceResult", "study", "BRANCH_COLUMNS", "T_SETTLE", "WINDOW",
-           "DISTURBANCE_MM", "AMPLITUDE_MAX_MM", "STORE_FILE"]
+__all__ = ["BruteForceSettings", "BruteForceResult", "study", "integration_method", "BRANCH_COLUMNS", "T_SETTLE",
+           "WINDOW", "DISTURBANCE_MM", "AMPLITUDE_MAX_MM", "STORE_FILE"]
 
 T_SETTLE = 20.0  #: s, default length of one ramp step
 WINDOW = 8.0  #: s, default classified tail
@@ -70,6 +70,18 @@ BRANCH_COLUMNS = ("speed_kmh", "amplitude_mm", "direction", "state", "frequency_
                   "run_status", "t_sim_s", "elapsed_s", "message")
 #: file name of the ramp store the ``bifurcation`` command keeps under ``--out``
 STORE_FILE = "brute_force_ramp.csv"
+
+
+def integration_method(params: Any) -> str:
+    """The ramp's integrator for a parameter set: ``"rk4"`` on the quasi-elastic (flange) contact, else ``"cvodes"``.
+
+    In flange contact CVODES takes tiny steps (a 20 s run at 440 km/h does not finish in minutes),
+    while RK4 at h = 1e-4 s in C over the compiled right-hand side runs at about 0.16 s per
+    simulated second there: LMA/60E1 with flexible rails (gyro none), 250-450 km/h in 10 km/h steps,
+    up into flange hunting (9.3 mm at 440 km/h) and down out of it (rest at 270 km/h) in 126 s.
+    On the one-point tables the motion never reaches the flange and CVODES keeps its accuracy control.
+    """
+    return "rk4" if params.contact.model == "elastic" else "cvodes"
 
 
 def _check_range(vmin: float, vmax: float, step: float) -> None:

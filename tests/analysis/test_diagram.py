@@ -101,14 +101,44 @@ def test_a_large_amplitude_cycle_at_600_kmh_agrees_between_simulation_and_shooti
     assert amplitude_mm == pytest.approx(sim.amplitude_mm, rel=0.01)
 
 
-@pytest.mark.slow
-def test_the_ramp_returns_to_rest_within_one_step_of_the_large_branch_fold(elastic_setup, large_cycle):
-    from railhunt.analysis.studies import brute_force, diagram
+@pytest.fixture(scope="module")
+def whole_diagram(elastic_setup):
+    from railhunt.analysis.studies import diagram
     from railhunt.analysis.studies.continuation import ContinuationStudySettings
 
     settings = diagram.DiagramSettings(small=ContinuationStudySettings(vmax_kmh=650.0), large_speed_kmh=SPEED_KMH,
                                        large_y0_mm=Y0_MM)
-    r = diagram.study(elastic_setup, settings)
+    return diagram.study(elastic_setup, settings)
+
+
+@pytest.mark.slow
+def test_the_ramp_goes_up_into_flange_hunting_and_back_down_out_of_it(elastic_setup, whole_diagram):
+    # True's ramp from rest, the paper's small disturbance, 20 km/h steps (RK4, as the bifurcation command picks it
+    # for this contact): up through the small cycles into flange hunting without a table exit, then down in flange
+    # hunting until rest; both ends against the continuation (Hopf point, fold of the large branch), within a step
+    from railhunt.analysis.studies import brute_force
+    from railhunt.model.params import load_params
+
+    step = 20.0
+    method = brute_force.integration_method(load_params(sets=SETS))
+    assert method == "rk4"
+    ramp = brute_force.study(elastic_setup, brute_force.BruteForceSettings(
+        vmin_kmh=250.0, vmax_kmh=470.0, step_kmh=step, method=method))
+    assert ramp.status == "finished", ramp.message  # no table exit, no flange climb
+    up = [i for i, d in enumerate(ramp.direction) if d == "up"]
+    down = [i for i, d in enumerate(ramp.direction) if d == "down"]
+    assert max(ramp.amplitude_mm[i] for i in up) > 7.0  # flange hunting reached (the small cycles stay near 2 mm)
+    assert all(ramp.amplitude_mm[i] > 7.0 for i in down if ramp.state[i] == "periodic")
+    assert abs(ramp.hopf_speed_kmh - whole_diagram.hopf_speed_kmh) <= step
+    v_fold = whole_diagram.large_amplitude_fold_kmh
+    assert v_fold - step <= ramp.nonlinear_critical_speed_kmh <= v_fold + 1e-9
+
+
+@pytest.mark.slow
+def test_the_ramp_returns_to_rest_within_one_step_of_the_large_branch_fold(elastic_setup, large_cycle, whole_diagram):
+    from railhunt.analysis.studies import brute_force
+
+    r = whole_diagram
     assert r.status == "ok", r.message
     v_fold = r.large_amplitude_fold_kmh
     assert r.large_fold["status"] in ("converged", "limited"), r.large_fold  # events.LOCATED
