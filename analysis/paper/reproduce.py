@@ -806,9 +806,10 @@ def _report_figure8(rep, out, sec):
         "exists, and its branch folds below the linear critical speed, as in the paper. True's ramp method agrees with "
         "the continuation on the stable branches: on the flange contact (the full run) its up ramp follows the small "
         "cycles, jumps to flange hunting above the Neimark-Sacker speed, and its down ramp stays in flange hunting "
-        "until it returns to rest within one step below the large branch's fold; its v_b and v_n are biased low by "
-        "up to a step, since near a Hopf point or a fold of cycles the motion changes too slowly to be told from a "
-        "cycle within a finite run (critical slowing down) - the exact methods do not have that limit.")
+        "to within a step of the large branch's fold and returns to rest there or a step lower: just below a fold of "
+        "cycles, and near a Hopf point, the motion changes too slowly to be told from a cycle within a finite run "
+        "(critical slowing down), so the ramp's v_b and v_n are biased by up to two steps - the exact methods do not "
+        "have that limit.")
     for g in res["continuation"]:
         co = res["continuation"][g]
         sp = co.get("special_points") or []

@@ -69,18 +69,26 @@ def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
 
 
 def _draw_branch(ax, cont: dict[str, np.ndarray], color: str, name: str) -> None:
-    """One periodic branch as a line, solid where stable, dashed where unstable."""
+    """One periodic branch as a line, solid where stable, dashed where unstable.
+
+    Rows with a ``trace`` column (the large branch: its downward and upward traces from one start,
+    stored as found) are drawn one trace at a time, so the end of one is not joined to the start of
+    the next.
+    """
     v = np.asarray(cont["speed_kmh"], float)
     a = np.asarray(cont["amplitude_mm"], float)
     st = np.asarray(cont.get("stable", np.zeros(v.size, bool)), bool)
+    traces = np.asarray(cont["trace"], dtype=object) if "trace" in cont else np.zeros(v.size, dtype=object)
     labelled = {True: False, False: False}
-    for i, j in _runs(st):
-        # overlap by one point so the line is continuous across stability changes
-        jj = min(j + 1, v.size - 1)
-        s = bool(st[i])
-        ax.plot(v[i:jj + 1], a[i:jj + 1], color=color, lw=1.8, ls="-" if s else "--",
-                label=None if labelled[s] else f"{name}, {'stable' if s else 'unstable'}")
-        labelled[s] = True
+    for t0, t1 in _runs(traces):
+        for i, j in _runs(st[t0:t1 + 1]):
+            i, j = i + t0, j + t0
+            # overlap by one point so the line is continuous across stability changes
+            jj = min(j + 1, t1)
+            s = bool(st[i])
+            ax.plot(v[i:jj + 1], a[i:jj + 1], color=color, lw=1.8, ls="-" if s else "--",
+                    label=None if labelled[s] else f"{name}, {'stable' if s else 'unstable'}")
+            labelled[s] = True
 
 
 def plot_bifurcation(continuation: Any = None, brute_force: Any = None, ax=None,
