@@ -472,9 +472,7 @@ class _Tracer:
             delta = max(delta, 100.0 * (integ.rtol * max(1.0, float(np.max(np.abs(nodes)))) + integ.atol))
         try:
             if kind == "fold":
-                GX, Gp = A[:-1, :-1], A[:-1, -1]
-                psi = np.linalg.svd(GX)[0][:, -1]
-                den = abs(psi @ Gp)
+                psi, den = _fold_left_null(A[:-1])
                 return float(np.sum(np.abs(psi)) * delta / den) if den > 0 else np.inf
             e = np.zeros(A.shape[0])
             e[-1] = 1.0
@@ -517,10 +515,9 @@ class _Tracer:
         except (IntegrationError, NotImplementedError, ValueError) as err:
             return np.nan, f"the discretisation error of the fold is not estimated: the finer integration failed ({err})"
         try:
-            psi = np.linalg.svd(GU[:, :-1])[0][:, -1]
+            psi, den = _fold_left_null(GU)
         except np.linalg.LinAlgError:
             return np.nan, "the discretisation error of the fold is not estimated: no SVD of G_x"
-        den = abs(psi @ GU[:, -1])
         shift = abs(psi @ dG) / den if den > 0 else np.inf
         if integ.method == "rk4":
             err = _GCI_SAFETY * shift * 16.0 / 15.0
@@ -573,18 +570,18 @@ class _Tracer:
         return t / self.norm(t)
 
     def correct(self, u_guess: np.ndarray, base_p: np.ndarray, normal: np.ndarray, anchor: np.ndarray,
-                phase: tuple[np.ndarray, float], reuse: bool = True) -> NewtonOutcome:
+                phase: tuple[np.ndarray, float]) -> NewtonOutcome:
         """Newton on ``G(u) = 0``, ``<normal, u - anchor>_W = 0``.
 
-        With Newton-chord shooting (``ShootingSettings.chord``) and ``reuse``, the Jacobian
-        ``G_u`` of the last accepted point (:attr:`jacobian`) starts the iteration, its
-        phase row replaced by ``phase``.
+        With Newton-chord shooting (``ShootingSettings.chord``) the Jacobian ``G_u`` of the
+        last accepted point (:attr:`jacobian`) starts the iteration, its phase row replaced
+        by ``phase``.
         """
         wn = self.w * normal
         fun = self.sys.equations(lambda u: self.params(base_p, u), phase, par=self.k,
                                  extra=lambda u: (np.array([wn @ (u - anchor)]), wn[None, :]))
         J0 = None
-        if reuse and self.settings.shooting.chord and self.jacobian is not None:
+        if self.settings.shooting.chord and self.jacobian is not None:
             J0 = np.vstack([self.jacobian[:-1], np.concatenate([phase[0], np.zeros(2)]), wn])
         return self.sys.solve(fun, u_guess, self.settings.max_corrector_iterations, J0)
 
@@ -606,6 +603,14 @@ class _Tracer:
         amp = self.settings.amplitude(ts, xs)
         return BranchPoint(index, float(u[-1]), p, nodes[0].copy(), nodes.copy(), T, amp, fl.stable,
                            fl.multipliers, fl, out.iterations, out.residual_norm, ds, t)
+
+
+def _fold_left_null(GU: np.ndarray) -> tuple[np.ndarray, float]:
+    """At a fold: the left null vector ``psi`` of the state block ``G_x`` of ``GU = [G_x, G_p]``
+    (N n + 1, N n + 2) and ``|psi . G_p|``, which turns a residual change ``dG`` into the fold's
+    shift ``|psi . dG| / |psi . G_p|``."""
+    psi = np.linalg.svd(GU[:, :-1])[0][:, -1]
+    return psi, abs(psi @ GU[:, -1])
 
 
 def _unknowns(pt: BranchPoint) -> np.ndarray:
