@@ -351,12 +351,25 @@ class CompiledRK4Flow:
     # ------------------------------------------------------------------ FlowMap interface
     def __call__(self, x0: np.ndarray, tau: float, p: np.ndarray) -> np.ndarray:
         """End state ``phi_tau(x0; p)`` (n,); IntegrationError on non-finite values."""
+        steps = self.settings.steps
+        return self._samples(x0, p, float(tau) / steps, steps, 1)[-1]
+
+    def _samples(self, x0: np.ndarray, p: np.ndarray, h: float, sub: int, k: int) -> np.ndarray:
+        """``k`` states of plain RK4, ``sub`` steps of ``h`` apart (k, n): in C when :attr:`native` is
+        loaded, else step by step here; IntegrationError on non-finite values."""
         x = np.array(x0, float).reshape(-1)
         p = np.asarray(p, float).reshape(-1)
-        h = float(tau) / self.settings.steps
-        for _ in range(self.settings.steps):
-            x = self._step(x, h, p)
-        return _finite(x)
+        if self.native is not None:
+            X, finished = self.native.samples(x, p, h, sub, k)
+            if not finished:
+                raise IntegrationError("integration produced non-finite values")
+            return X
+        out = []
+        for _ in range(k):
+            for _ in range(sub):
+                x = self._step(x, h, p)
+            out.append(x)
+        return _finite(np.array(out))
 
     def _step(self, x: np.ndarray, h: float, p: np.ndarray) -> np.ndarray:
         k1 = self._rhs(x, p)
@@ -411,16 +424,8 @@ class CompiledRK4Flow:
         if n_samples < 2:
             raise ValueError(f"n_samples must be >= 2, got {n_samples!r}")
         sub = max(1, int(np.ceil(self.settings.steps / (n_samples - 1))))
-        total = sub * (n_samples - 1)
-        h = float(tau) / total
-        p = np.asarray(p, float).reshape(-1)
-        x = np.array(x0, float).reshape(-1)
-        out = [x.copy()]
-        for i in range(1, total + 1):
-            x = self._step(x, h, p)
-            if i % sub == 0:
-                out.append(x.copy())
-        return _finite(np.array(out))
+        x = np.array(x0, float).reshape(1, -1)
+        return np.vstack([_finite(x), self._samples(x[0], p, float(tau) / (sub * (n_samples - 1)), sub, n_samples - 1)])
 
     def refined(self) -> CompiledRK4Flow:
         """The same compiled RK4 flow with twice the steps (it shares ``f_c`` and ``J_c``)."""
