@@ -54,6 +54,8 @@ import ctypes
 import casadi as ca
 import numpy as np
 
+from railhunt.model import spline_c
+
 __all__ = [
     "CExport", "CompileError", "Compiled", "export_c", "compile_shared", "compile_command",
     "compiled", "default_cache_dir", "synthetic_rhs", "CFunction", "DERIVATIVE_LEVELS", "library_verified",
@@ -246,7 +248,12 @@ def _atomic_write(path: Path, text: str) -> None:
 
 
 def _generate(funcs: Sequence[ca.Function], basename: str) -> tuple[str, str]:
-    """C source and header text of ``funcs`` from CasADi's CodeGenerator."""
+    """C source and header text of ``funcs`` from CasADi's CodeGenerator.
+
+    Every 1-D B-spline lookup on a uniform grid is then rewritten into a piecewise-polynomial
+    lookup (:func:`railhunt.model.spline_c.specialise_bspline_calls`; off with
+    ``RAILHUNT_SPLINE_LOOKUP=casadi``): every C source this module writes goes through here.
+    """
     cg = ca.CodeGenerator(basename + ".c", {"with_header": True})
     for fn in funcs:
         cg.add(fn)
@@ -254,6 +261,8 @@ def _generate(funcs: Sequence[ca.Function], basename: str) -> tuple[str, str]:
         cg.generate(tmp + os.sep)
         src = Path(tmp, basename + ".c").read_text()
         hdr = Path(tmp, basename + ".h").read_text()
+    if spline_c.enabled():
+        src = spline_c.specialise_bspline_calls(src).source
     return src, hdr
 
 
@@ -599,7 +608,7 @@ def compiled(function_or_functions: ca.Function | Mapping[str, ca.Function], key
              **{role: f"{name}_{role}" for role in extra_roles}}
     sources = _part_sources(given, name, derivatives, jacobian, parts) if source_hash else None
     h = hashlib.sha256()
-    for text in (key, ca.__version__, cc, name, _CODEGEN_SOURCE_DIGEST):
+    for text in (key, ca.__version__, cc, name, _CODEGEN_SOURCE_DIGEST, spline_c.generation_tag()):
         h.update(text.encode() + b"\0")
     for part, part_flags in parts:
         source_digest = hashlib.sha256(sources[part].encode()).hexdigest() if sources else ""
@@ -626,7 +635,8 @@ def compiled(function_or_functions: ca.Function | Mapping[str, ca.Function], key
 #: names CasADi gives the derivative functions of F per level of :func:`_derivative_tower` (prefix + F's name)
 _TOWER_PREFIXES = {"none": (), "first": ("jac_", "fwd1_", "adj1_"), "sensitivities": ("jac_", "fwd1_", "adj1_",
                                                                                         "jac_fwd1_")}
-#: what turns Functions into C here: a change of this file changes every library's hash
+#: what turns Functions into C here: a change of this file changes every library's hash (and so does a change
+#: of spline_c.py or of its switch: ``spline_c.generation_tag()`` is hashed beside this)
 _CODEGEN_SOURCE_DIGEST = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()
 
 
