@@ -11,17 +11,25 @@ at -O2 into one temporary library:
   geometry output and the slaved derivatives (the same B-spline interpolants, continued
   linearly outside the grid, as ``model.vehicle`` evaluates them per wheelset).
 
-Printed per model: SX instructions of f and of the lookups; B-spline evaluations per call of
-f (counted in the generated C: every call of a function whose body evaluates a B-spline, each
-with its own knot search); valgrind callgrind instructions per call (``Ir``, exact and
-repeatable under load) of both; the best wall time per call (ctypes, alternating, best of R:
-noisy on a shared machine); and the share of f in the lookups.  The last line is that share
-by instruction counts.  callgrind needs valgrind and a C compiler; without valgrind only the
-wall times are given.
+The C comes from ``railhunt.model.codegen._generate``, as every compiled library of the
+package, twice per model in this one run: with CasADi's generic B-spline evaluation
+(``casadi``: ``casadi_nd_boor_eval``, i.e. ``RAILHUNT_SPLINE_LOOKUP=casadi``) and with the
+piecewise-polynomial lookups that replace it by default (``pp``: ``railhunt.model.spline_c``).
+
+Printed per model and lookup form: SX instructions of f and of the lookups; B-spline
+evaluations per call of f (counted in the generated C: every call of a function whose body
+evaluates a B-spline or a piecewise-polynomial lookup); valgrind callgrind instructions per call
+(``Ir``, exact and repeatable under load) of f, inside its lookups (``nd_boor_eval``, or every
+``railhunt_pp_eval_*``) and of the lookups function; the best wall time per call (ctypes,
+alternating, best of R: noisy on a shared machine); and the largest relative difference of the
+compiled f from the SX one.  The last lines are the share of f's instructions inside the lookups
+and the Ir per call of f and inside its lookups, casadi -> pp.  callgrind needs valgrind and a C
+compiler; without valgrind only the wall times are given.
 
 ``--lookup-variants`` also measures one stacked lookup (23 cubic columns on a uniform grid of
 185 nodes, value and slope, as the rigid tables) in the forms tried for issue 14, item 2:
-CasADi's ``bspline`` interpolant (binary knot search; what the model uses), the same spline
+CasADi's ``bspline`` interpolant (binary knot search; what the model's generated C used before
+``railhunt.model.spline_c``, generated here without it), the same spline
 on uniform knots with ``lookup_mode="exact"`` (``Function.bspline``: the interval by one
 division), and a degree-0 lookup of each interval's polynomial coefficients evaluated by
 Horner in SX; with whether CasADi can differentiate each one degree further than its degree
@@ -42,7 +50,8 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from railhunt.model.codegen import CFunction, compile_shared
+from railhunt.model import spline_c
+from railhunt.model.codegen import CFunction, _generate, compile_shared
 from railhunt.model.contact import build_contact_model
 from railhunt.model.params import load_params, with_params
 from railhunt.model.vehicle import WHEELSETS, _slaved_derivatives, build_vehicle
@@ -65,17 +74,26 @@ def lookup_function(contact) -> ca.Function:
     return ca.Function("lookups", [y4], [ca.vertcat(*outs)])
 
 
+#: what the callgrind report calls the lookups, per form of the generated C
+LOOKUP_SYMBOLS = {"casadi": "nd_boor_eval", "pp": "railhunt_pp_eval_"}
+
+
 def bspline_calls(c_source: str, entry: str) -> int:
-    """B-spline evaluations per call of ``entry`` in CasADi-generated C (one level of helpers)."""
+    """B-spline evaluations (either form) per call of ``entry`` in CasADi-generated C (one level of helpers)."""
     bodies = dict(re.findall(r"^static int (casadi_f\d+)\(.*?\{(.*?)^\}", c_source, re.S | re.M))
-    spline = {name for name, body in bodies.items() if "nd_boor_eval" in body}
+    spline = {name for name, body in bodies.items() if "nd_boor_eval" in body or "railhunt_pp_eval_" in body}
     main = re.search(rf"^CASADI_SYMBOL_EXPORT int {entry}\(.*?\{{(.*?)^\}}", c_source, re.S | re.M).group(1)
     impl = re.search(r"return (casadi_f\d+)\(", main).group(1)
     return sum(len(re.findall(rf"\b{s}\(", bodies[impl])) for s in spline)
 
 
-def callgrind_ir(driver: Path, so: Path, name: str, inputs: bytes, n_calls: int, tmp: Path) -> tuple:
-    """(all, inside the B-spline evaluations) instructions per call of ``name``, by valgrind's callgrind."""
+def callgrind_ir(driver: Path, so: Path, name: str, inputs: bytes, n_calls: int, tmp: Path,
+                 lookup_symbol: str = "nd_boor_eval") -> tuple:
+    """(all, inside the lookups) instructions per call of ``name``, by valgrind's callgrind.
+
+    The lookups are every function whose name contains ``lookup_symbol`` (their inclusive counts
+    summed); None when the report names none.
+    """
     out = tmp / f"cg.{name}.out"
     cmd = ["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", f"--toggle-collect={name}",
            str(driver), str(so), name, str(n_calls)]
@@ -83,9 +101,10 @@ def callgrind_ir(driver: Path, so: Path, name: str, inputs: bytes, n_calls: int,
     text = subprocess.run(["callgrind_annotate", "--inclusive=yes", str(out)], capture_output=True, text=True,
                           check=True).stdout
     total = re.search(r"^\s*([\d,]+)\s*(?:\(\s*[\d.]+%\))?\s+PROGRAM TOTALS", text, re.M)
-    spline = re.search(r"^\s*([\d,]+)\s*(?:\(\s*[\d.]+%\))?\s+\S*nd_boor_eval", text, re.M)
+    inside = [int(v.replace(",", "")) for v in
+              re.findall(rf"^\s*([\d,]+)\s*(?:\(\s*[\d.]+%\))?\s+\S*{re.escape(lookup_symbol)}", text, re.M)]
     count = lambda m: int(m.group(1).replace(",", "")) / n_calls if m else None  # noqa: E731
-    return count(total), count(spline)
+    return count(total), (sum(inside) / n_calls if inside else None)
 
 
 def best_per_call(fns: dict[str, CFunction], n: int, repeat: int) -> dict[str, float]:
@@ -100,7 +119,8 @@ def best_per_call(fns: dict[str, CFunction], n: int, repeat: int) -> dict[str, f
     return best
 
 
-def profile(model: str, args, tmp: Path, driver: Path | None) -> dict:
+def profile(model: str, args, tmp: Path, driver: Path | None) -> list[dict]:
+    """One row per lookup form ("casadi", "pp") of the vehicle with this contact model."""
     params = with_params(load_params(), {"model": model})
     contact = build_contact_model(params)
     t0 = time.perf_counter()
@@ -109,34 +129,43 @@ def profile(model: str, args, tmp: Path, driver: Path | None) -> dict:
     xs, vs = ca.SX.sym("x", veh.n_states), ca.SX.sym("v")
     f = ca.Function("rhs_f", [xs, vs], [veh.rhs(xs, vs)])
     lk = lookup_function(contact)
-    cg = ca.CodeGenerator(f"prof_{model}.c", {"with_header": False})
-    cg.add(f)
-    cg.add(lk)
-    cg.generate(str(tmp) + "/")
-    c_file = tmp / f"prof_{model}.c"
-    src = c_file.read_text()
-    so = compile_shared(c_file, tmp / f"prof_{model}.so", flags=("-O2",))
-
     rng = np.random.default_rng(0)
     x = rng.uniform(-1e-3, 1e-3, veh.n_states)
     speed = 80.0  # m/s
     y4 = np.array([x[veh.index(f"y_{w}")] for w in WHEELSETS])
-    cf, cl = CFunction(so, "rhs_f"), CFunction(so, "lookups")
-    cf.inputs[0][:], cf.inputs[1][:] = x, speed
-    cl.inputs[0][:] = y4
-    cf.call()
-    cl.call()
     ref = np.asarray(f(x, speed)).ravel()
-    err = np.max(np.abs(cf.outputs[0] - ref)) / np.max(np.abs(ref))
-    t = best_per_call({"f": cf, "lookups": cl}, args.n_calls, args.repeat)
-    row = {"model": model, "build_s": t_build, "sx_f": f.n_instructions(), "sx_lookups": lk.n_instructions(),
-           "splines_f": bspline_calls(src, "rhs_f"), "splines_lookups": bspline_calls(src, "lookups"),
-           "us_f": t["f"] * 1e6, "us_lookups": t["lookups"] * 1e6, "err": err, "ir_f": None, "ir_lookups": None}
-    if driver is not None:
-        row["ir_f"], row["ir_f_splines"] = callgrind_ir(driver, so, "rhs_f", np.concatenate([x, [speed]]).tobytes(),
-                                                        args.cg_calls, tmp)
-        row["ir_lookups"], _ = callgrind_ir(driver, so, "lookups", y4.tobytes(), args.cg_calls, tmp)
-    return row
+    rows, fns = [], {}
+    for form in ("casadi", "pp"):
+        saved = os.environ.get(spline_c.ENV_SWITCH)
+        os.environ[spline_c.ENV_SWITCH] = form
+        try:
+            src, _ = _generate([f, lk], f"prof_{model}_{form}")
+        finally:
+            os.environ.pop(spline_c.ENV_SWITCH) if saved is None else os.environ.__setitem__(spline_c.ENV_SWITCH, saved)
+        c_file = tmp / f"prof_{model}_{form}.c"
+        c_file.write_text(src)
+        so = compile_shared(c_file, tmp / f"prof_{model}_{form}.so", flags=("-O2",))
+        cf, cl = CFunction(so, "rhs_f"), CFunction(so, "lookups")
+        cf.inputs[0][:], cf.inputs[1][:] = x, speed
+        cl.inputs[0][:] = y4
+        cf.call()
+        cl.call()
+        err = np.max(np.abs(cf.outputs[0] - ref)) / np.max(np.abs(ref))
+        fns[f"f {form}"], fns[f"lookups {form}"] = cf, cl
+        row = {"model": model, "form": form, "build_s": t_build, "sx_f": f.n_instructions(),
+               "sx_lookups": lk.n_instructions(), "splines_f": bspline_calls(src, "rhs_f"),
+               "splines_lookups": bspline_calls(src, "lookups"), "err": err, "ir_f": None, "ir_f_splines": None,
+               "ir_lookups": None}
+        if driver is not None:
+            row["ir_f"], row["ir_f_splines"] = callgrind_ir(driver, so, "rhs_f",
+                                                            np.concatenate([x, [speed]]).tobytes(), args.cg_calls,
+                                                            tmp, LOOKUP_SYMBOLS[form])
+            row["ir_lookups"], _ = callgrind_ir(driver, so, "lookups", y4.tobytes(), args.cg_calls, tmp)
+        rows.append(row)
+    t = best_per_call(fns, args.n_calls, args.repeat)
+    for row in rows:
+        row["us_f"], row["us_lookups"] = t[f"f {row['form']}"] * 1e6, t[f"lookups {row['form']}"] * 1e6
+    return rows
 
 
 def lookup_variants(tmp: Path, driver: Path, n_calls: int) -> list[tuple[str, float, float, str]]:
@@ -245,23 +274,37 @@ def main() -> None:
         else:
             print("(valgrind not found: wall times only)")
         for model in args.models:
-            rows.append(profile(model, args, tmp, driver))
+            rows += profile(model, args, tmp, driver)
         variants = lookup_variants(tmp, driver, args.cg_calls) if args.lookup_variants and driver else []
     if variants:
         print("one stacked lookup, 23 cubic columns, 185 uniform nodes (callgrind Ir per call):")
         for form, ir_v, ir_s, beyond in variants:
             print(f"  {form:32s} value {ir_v:7.0f}  value+slope {ir_s:7.0f}  derivative beyond the degree: {beyond}")
-    print(f"{'contact':8s} {'SX f':>6s} {'SX lk':>6s} {'splines':>7s} {'Ir/call f':>10s} {'Ir splines':>10s} "
-          f"{'share':>6s} {'Ir lookups':>10s} {'us f':>7s} {'us lk':>7s}  (C vs SX)")
+    print(f"{'contact':8s} {'lookup':6s} {'SX f':>6s} {'SX lk':>6s} {'splines':>7s} {'Ir/call f':>10s} "
+          f"{'Ir splines':>10s} {'share':>6s} {'Ir lookups':>10s} {'us f':>7s} {'us lk':>7s}  (C vs SX)")
     dash = lambda v, w: f"{v:{w}.0f}" if v else f"{'-':>{w}s}"  # noqa: E731
     for r in rows:
         share = f"{r['ir_f_splines'] / r['ir_f']:6.2f}" if r["ir_f"] and r.get("ir_f_splines") else f"{'-':>6s}"
-        print(f"{r['model']:8s} {r['sx_f']:6d} {r['sx_lookups']:6d} {r['splines_f']:7d} {dash(r['ir_f'], 10)} "
-              f"{dash(r.get('ir_f_splines'), 10)} {share} {dash(r['ir_lookups'], 10)} {r['us_f']:7.2f} "
-              f"{r['us_lookups']:7.2f}  ({r['err']:.1e})")
-    shares = ", ".join(f"{r['model']} {r['ir_f_splines'] / r['ir_f']:.2f}" if r["ir_f"] and r.get("ir_f_splines")
-                       else f"{r['model']} {r['us_lookups'] / r['us_f']:.2f} (wall, lookups alone / f)" for r in rows)
+        print(f"{r['model']:8s} {r['form']:6s} {r['sx_f']:6d} {r['sx_lookups']:6d} {r['splines_f']:7d} "
+              f"{dash(r['ir_f'], 10)} {dash(r.get('ir_f_splines'), 10)} {share} {dash(r['ir_lookups'], 10)} "
+              f"{r['us_f']:7.2f} {r['us_lookups']:7.2f}  ({r['err']:.1e})")
+    shares = ", ".join(f"{r['model']} {r['form']} {r['ir_f_splines'] / r['ir_f']:.2f}"
+                       if r["ir_f"] and r.get("ir_f_splines")
+                       else f"{r['model']} {r['form']} {r['us_lookups'] / r['us_f']:.2f} (wall, lookups alone / f)"
+                       for r in rows)
     print(f"share of f's instructions inside the B-spline evaluations (callgrind): {shares}")
+    by = {(r["model"], r["form"]): r for r in rows}
+    gains = []
+    for model in dict.fromkeys(r["model"] for r in rows):
+        old, new = by[(model, "casadi")], by[(model, "pp")]
+        if old["ir_f"] and new["ir_f"]:
+            inside = (f", inside the lookups {old['ir_f_splines']:.0f} -> {new['ir_f_splines']:.0f}"
+                      if old["ir_f_splines"] and new["ir_f_splines"] else "")
+            gains.append(f"{model} {old['ir_f']:.0f} -> {new['ir_f']:.0f}{inside}")
+        else:
+            gains.append(f"{model} {old['us_f']:.2f} -> {new['us_f']:.2f} us (wall)")
+    print(f"Ir per call of f, casadi -> pp lookups: {'; '.join(gains)}")
+
 
 if __name__ == "__main__":
     main()
