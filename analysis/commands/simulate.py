@@ -27,6 +27,7 @@ import numpy as np
 from railhunt.analysis.commands.common import add_output_options, add_param_options, load_params_from_args, out_dir
 from railhunt.analysis.io import run_metadata
 from railhunt.analysis.studies.derailment import DERAIL_TIME_S, wheel_labels
+from railhunt.analysis.studies.simulation import RK4_STEP
 from railhunt.model.errors import InputError
 
 __all__ = ["register", "run", "summary", "write_csv", "PLOTS"]
@@ -46,7 +47,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--dt-out", type=float, default=0.005, metavar="S", help="sample interval (s, default 0.005)")
     p.add_argument("--gyro", choices=GYROS, default="both", help="wheelset gyroscopic moments (default both)")
     p.add_argument("--method", choices=("cvodes", "rk4"), default="cvodes",
-                   help="stiff BDF (CVODES, default) or fixed-step RK4 (h = 1e-4 s, the paper's scheme)")
+                   help=f"stiff BDF (CVODES, default) or fixed-step RK4 (the paper's scheme; h = {RK4_STEP:g} s)")
     p.add_argument("--derail-time", type=float, default=DERAIL_TIME_S, metavar="S",
                    help="stop when a wheel's Y/Q stays above its Nadal limit for longer than this (s, default "
                         f"{DERAIL_TIME_S:g}: the 50 ms duration criterion of AAR M-1001 Ch. XI; 0 or less: never)")

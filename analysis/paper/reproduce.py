@@ -437,7 +437,7 @@ def _simulations(ctx: _Context, tag: str, v: float):
     from railhunt.analysis.vehicle_problem import vehicle_problem
 
     p = _flange_params(ctx.params)
-    # RK4 (h = 1e-4 s, the paper's scheme) in C over the compiled right-hand side (about 5x the SX virtual
+    # RK4 (the paper's scheme; h = simulation.RK4_STEP) in C over the compiled right-hand side (about 5x the SX virtual
     # machine; built once per gyro option by _compiled_rk4 before the parts start): in flange contact CVODES
     # takes tiny steps
     settings = simulation.SimulationSettings(speed_kmh=v, y0_mm=DISTURBANCES_MM["small"], t_end=ctx.options.sim_t_end,
@@ -882,7 +882,9 @@ def _report_simulations(rep, out, sec, options: ReproduceOptions):
     left_out = [f"+ {OWN_SPEED_OFFSETS_KMH[t]:g}" for t in full.own_speeds if t not in options.own_speeds]
     note = (f" (the --quick set: the full run also at {', '.join(left_out) or 'the same'} km/h, {full.sim_t_end:g} s "
             "each)") if options.quick else ""
-    rep.paragraph(f"Each run lasts {options.sim_t_end:g} s (RK4, h = 1e-4 s), at the paper's {paper_kmh} km/h and "
+    from railhunt.analysis.studies.simulation import RK4_STEP
+
+    rep.paragraph(f"Each run lasts {options.sim_t_end:g} s (RK4, h = {RK4_STEP:g} s), at the paper's {paper_kmh} km/h and "
                   f"at railhunt's Hopf speed (gyro none, Figure 8) + {own} km/h{note}.")
     rows = []
     for tag, v in res["speeds_kmh"].items():

@@ -53,8 +53,8 @@ from typing import Any, Callable
 
 import numpy as np
 
-from railhunt.analysis.studies.simulation import (DEFAULT_ZERO_TOL, METHODS, contact_bounds, simulation_settings,
-                                                  vehicle_criteria)
+from railhunt.analysis.studies.simulation import (DEFAULT_ZERO_TOL, METHODS, RK4_STEP, contact_bounds,
+                                                  simulation_settings, vehicle_criteria)
 from railhunt.model.errors import InputError
 from railhunt.model.units import kmh_to_ms, ms_to_kmh
 
@@ -76,9 +76,10 @@ def integration_method(params: Any) -> str:
     """The ramp's integrator for a parameter set: ``"rk4"`` on the quasi-elastic (flange) contact, else ``"cvodes"``.
 
     In flange contact CVODES takes tiny steps (a 20 s run at 440 km/h does not finish in minutes),
-    while RK4 at h = 1e-4 s in C over the compiled right-hand side runs at about 0.16 s per
-    simulated second there: LMA/60E1 with flexible rails (gyro none), 250-450 km/h in 10 km/h steps,
-    up into flange hunting (9.3 mm at 440 km/h) and down out of it (rest at 270 km/h) in 126 s.
+    while RK4 in C over the compiled right-hand side (step ``simulation.RK4_STEP``) runs there at about 0.08 s
+    per simulated second at h = 1e-4 s and 0.04 s at 2e-4 s.  Measured at h = 1e-4 s: LMA/60E1 with flexible rails
+    (gyro none), 250-450 km/h in 10 km/h steps, up into flange hunting (9.3 mm at 440 km/h) and down out of it
+    (rest at 270 km/h) in 126 s.
     On the one-point tables the motion never reaches the flange and CVODES keeps its accuracy control.
     """
     return "rk4" if params.contact.model == "elastic" else "cvodes"
@@ -130,7 +131,7 @@ class BruteForceSettings:
     method: str = "cvodes"
     rtol: float = 1e-6
     atol: float = 1e-9
-    rk4_step: float = 1e-4
+    rk4_step: float = RK4_STEP
     amplitude_max_mm: float | None = AMPLITUDE_MAX_MM
     max_extend: int = 2
     disturbance_mm: float = DISTURBANCE_MM

@@ -251,7 +251,7 @@ def _large_cycle(setup: VehicleSetup, o: DiagramSettings, small_max_mm: float) -
     """Simulate from a large disturbance; the settled large cycle's (x_end, period) or None, and the record."""
     from railhunt.analysis.studies import simulation
 
-    # fixed-step RK4 (the paper's scheme, h = 1e-4 s): in flange contact CVODES takes tiny steps (measured on a
+    # fixed-step RK4 (the paper's scheme, h = simulation.RK4_STEP): in flange contact CVODES takes tiny steps (measured on a
     # loaded 2-core machine: 12 s at 600 km/h from 6 mm on LMA/60E1 unfinished after 15 min of wall time)
     # no derailment stop: the question is whether the model has the cycle; how close it comes to derailing is
     # reported (``derailment``), not used to cut the run short (the flange-climb limit still ends it)

@@ -75,8 +75,14 @@ __all__ = ["SimulationSettings", "SimulationResult", "StopCriterion", "study", "
 
 #: m, classification threshold: 1 % of the paper's 0.5 mm disturbance
 DEFAULT_ZERO_TOL = 5e-6
-#: s, fixed step of the RK4 option (the contact stiffness needs h <~ 1e-4 s)
-RK4_STEP = 1e-4
+#: s, fixed step of the RK4 option.  Step-halving on LMA/60E1 (elastic contact, flexible rails, 6 s from a
+#: 6 mm disturbance, compiled f): at 690 km/h in flange hunting h = 2e-4 / 4e-4 / 8e-4 s stay within
+#: 3.2e-6 / 8.2e-6 / 3.8e-4 (largest state deviation over the run, relative) of h = 1e-4 s and the
+#: amplitude within 1e-6; at 440 km/h, 12 s, the amplitude of h = 2e-4 s is that of 1e-4 s to 4e-10; the rigid
+#: tables at 400 km/h: 1.1e-8.  RK4 is stable to at least 8e-4 s on both contacts; 2e-4 s keeps the
+#: trajectories to a few parts per million at half the cost of 1e-4 s
+#: (``tests/analysis/test_simulation_step.py`` checks it against h / 2)
+RK4_STEP = 2e-4
 #: most samples one simulation keeps (52 states + derived columns, 8 bytes each: ~0.5 GB)
 MAX_SAMPLES = 1_000_000
 #: s, longest default classification window
