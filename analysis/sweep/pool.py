@@ -22,7 +22,7 @@ from typing import Any, Callable, Iterator, Mapping
 
 from railhunt.model.errors import InputError
 
-__all__ = ["TaskPool", "one_line_error", "worker_env"]
+__all__ = ["TaskPool", "InputFailed", "one_line_error", "worker_env"]
 
 _ADDRESS = re.compile(r"^[a-z]+://\S+$")
 
@@ -85,9 +85,14 @@ def _local_client(n_workers: int, env: Mapping[str, str] | None):
         raise
 
 
-def _after(fn: Callable[..., Any], args: tuple, *_done: Any) -> Any:
-    """Call ``fn(*args)``; the further arguments are the results of the tasks it waits for (unused)."""
-    return fn(*args)
+def _after(fn: Callable[..., Any], args: tuple, n_inputs: int, *done: Any) -> Any:
+    """Call ``fn(*args, *inputs)``: the first ``n_inputs`` of ``done`` are the results of the task's ``inputs``,
+    the rest those of the tasks it only waits for (unused)."""
+    return fn(*args, *done[:n_inputs])
+
+
+class InputFailed(RuntimeError):
+    """A task's input task raised (or never ran), so the task itself cannot run."""
 
 
 class TaskPool:
@@ -126,10 +131,12 @@ class TaskPool:
         self._client = self._cluster = self._completed = None
         self._token = os.urandom(6).hex()  # a fresh token per pool: a rerun must not meet tasks of a cancelled one
         self._order = itertools.count()
-        self._queue: list[tuple[int, int, str, Callable[..., Any], tuple]] = []  # inline: (-priority, n, tag, fn, args)
+        self._queue: list[tuple] = []  # inline: (-priority, n, tag, fn, args, inputs)
         self._futures: dict[str, Any] = {}       # dask key -> future
         self._tags: dict[str, str] = {}          # dask key -> tag
-        self._by_tag: dict[str, Any] = {}        # tag -> future (for ``after``)
+        self._by_tag: dict[str, Any] = {}        # tag -> future (for ``after`` and ``inputs``)
+        self._submitted: set[str] = set()        # every tag submitted so far
+        self._inline_results: dict[str, tuple[Any, BaseException | None]] = {}  # inline: tag -> (value, error)
 
     def __enter__(self) -> "TaskPool":
         return self
@@ -157,20 +164,27 @@ class TaskPool:
         return self._client
 
     def submit(self, tag: str, fn: Callable[..., Any], *args: Any, priority: int = 0,
-               after: tuple[str, ...] = ()) -> None:
+               after: tuple[str, ...] = (), inputs: tuple[str, ...] = ()) -> None:
         """Queue ``fn(*args)`` under ``tag`` (unique); ``fn`` and ``args`` must pickle (module-level function).
 
         priority : higher first (among tasks that can start); ties in submission order.
         after : tags of tasks submitted before that must finish first.
+        inputs : tags of tasks submitted before whose results are appended to ``args``, in this
+            order (the task waits for them; on a cluster the results go from worker to worker).
+            If one of them raised, the task is reported with that error, not run.
         """
+        unknown = [t for t in (*inputs, *after) if t not in self._submitted]
+        if unknown:
+            raise ValueError(f"task {tag!r} waits for tasks never submitted: {', '.join(unknown)}")
+        self._submitted.add(tag)
         if self.inline:  # the queue's order already puts earlier submissions first
-            heapq.heappush(self._queue, (-priority, next(self._order), tag, fn, args))
+            heapq.heappush(self._queue, (-priority, next(self._order), tag, fn, args, tuple(inputs)))
             return
         from distributed import as_completed
 
-        waits = [self._by_tag[t] for t in after]
-        fut = self.client.submit(_after, fn, args, *waits, key=f"{self._name}-{tag}-{self._token}", pure=False,
-                                 priority=priority)
+        waits = [self._by_tag[t] for t in (*inputs, *after)]
+        fut = self.client.submit(_after, fn, args, len(inputs), *waits, key=f"{self._name}-{tag}-{self._token}",
+                                 pure=False, priority=priority)
         self._futures[fut.key], self._tags[fut.key], self._by_tag[tag] = fut, tag, fut
         if self._completed is None:
             self._completed = as_completed([fut])
@@ -180,13 +194,19 @@ class TaskPool:
     def __iter__(self) -> Iterator[tuple[str, Any, BaseException | None]]:
         if self.inline:
             while self._queue:
-                _, _, tag, fn, args = heapq.heappop(self._queue)
-                try:
-                    value = fn(*args)
-                except Exception as err:  # as a worker reports it: the caller decides
-                    yield tag, None, err
+                tag, fn, args, inputs = self._next_inline()
+                failed = [t for t in inputs if self._inline_results[t][1] is not None]
+                if failed:
+                    err: BaseException = InputFailed(f"input task {failed[0]!r} failed: "
+                                                     f"{one_line_error(self._inline_results[failed[0]][1])}")
+                    value = None
                 else:
-                    yield tag, value, None
+                    try:
+                        value, err = fn(*args, *(self._inline_results[t][0] for t in inputs)), None
+                    except Exception as raised:  # as a worker reports it: the caller decides
+                        value, err = None, raised
+                self._inline_results[tag] = (value, err)
+                yield tag, value, err
             return
         while self._completed is not None and not self._completed.is_empty():
             fut = next(self._completed)
@@ -197,6 +217,19 @@ class TaskPool:
                 yield tag, None, err
             else:
                 yield tag, value, None
+
+    def _next_inline(self) -> tuple[str, Callable[..., Any], tuple, tuple[str, ...]]:
+        """Pop the first queued task (by priority, then submission) whose inputs have all finished."""
+        held = []
+        try:
+            while True:
+                entry = heapq.heappop(self._queue)
+                if all(t in self._inline_results for t in entry[5]):
+                    return entry[2], entry[3], entry[4], entry[5]
+                held.append(entry)
+        finally:
+            for entry in held:
+                heapq.heappush(self._queue, entry)
 
     def close(self) -> None:
         """Cancel the tasks not finished; close the client and cluster this pool started."""

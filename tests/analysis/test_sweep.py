@@ -385,6 +385,46 @@ def test_cluster_pool_waits_for_the_tasks_named_in_after(client, tmp_path):
     assert order.index("first") < order.index("second")
 
 
+def _joined(prefix: str, *inputs: str) -> str:
+    return prefix + ":" + "+".join(inputs)
+
+
+def test_inline_pool_passes_the_inputs_results_and_runs_a_task_after_them(tmp_path):
+    from railhunt.analysis.sweep.pool import InputFailed, TaskPool
+
+    with TaskPool(n_workers=1, inline=True) as pool:
+        pool.submit("a", _joined, "a", priority=1)
+        pool.submit("bad", _fails, "no fold", priority=0)
+        # the highest priorities, but each waits for its inputs
+        pool.submit("b", _joined, "b", priority=9, inputs=("a",))
+        pool.submit("c", _joined, "c", priority=8, inputs=("b", "a"))
+        pool.submit("d", _joined, "d", priority=7, inputs=("bad",))
+        seen = [(tag, value, err) for tag, value, err in pool]
+    assert [t for t, _, _ in seen] == ["a", "b", "c", "bad", "d"]
+    values = {t: v for t, v, _ in seen}
+    assert values["b"] == "b:a:" and values["c"] == "c:b:a:+a:"
+    err = dict((t, e) for t, _, e in seen)["d"]
+    assert isinstance(err, InputFailed) and "'bad'" in str(err) and "no fold" in str(err)
+
+
+def test_a_task_cannot_wait_for_one_never_submitted():
+    from railhunt.analysis.sweep.pool import TaskPool
+
+    with TaskPool(n_workers=1, inline=True) as pool, pytest.raises(ValueError, match="never submitted: ghost"):
+        pool.submit("b", _joined, "b", inputs=("ghost",))
+
+
+def test_cluster_pool_passes_the_inputs_results(client):
+    from railhunt.analysis.sweep.pool import TaskPool
+
+    with TaskPool(client=client) as pool:
+        pool.submit("a", _joined, "a")
+        pool.submit("b", _joined, "b", priority=10, inputs=("a",))
+        pool.submit("c", _joined, "c", priority=10, inputs=("b", "a"), after=("a",))
+        results = {tag: (value, err) for tag, value, err in pool}
+    assert results["b"] == ("b:a:", None) and results["c"] == ("c:b:a:+a:", None)
+
+
 def test_pool_with_no_workers_is_an_input_error():
     from railhunt.analysis.sweep.pool import TaskPool
 
