@@ -232,10 +232,28 @@ def vehicle_problem(params: Params | None = None, gyro: str = "both", symbolic: 
     if hit is not None:
         if np.array_equal(hit.problem.p0, p0):
             return replace(hit, params=params) if hit.params is not params else hit
-        return replace(hit, problem=hit.problem.with_params(speed=p0[0], **ref), params=params)
+        return replace(hit, problem=_with_reference(hit.problem, speed=p0[0], **ref), params=params)
     setup = _build(params, gyro, symbolic, backend, build, speed_kmh)
     _SETUPS.put(key, setup)
     return setup
+
+
+#: the Problem's cached derivative Functions that depend on its rhs alone, not on p0 or x0
+_RHS_ONLY_FUNCTIONS = ("symbols", "jac_x_function", "jac_p_function")
+
+
+def _with_reference(problem: Problem, **values: float) -> Problem:
+    """``problem.with_params(**values)`` keeping the derivative Functions it has already built.
+
+    They are functions of ``problem.rhs`` alone, the same for every reference value: a set-up
+    reused at other symbolic values (every conicity of a conical study) builds them once
+    instead of once per value (about 10 ms each for the vehicle).
+    """
+    moved = problem.with_params(**values)
+    for name in _RHS_ONLY_FUNCTIONS:
+        if name in problem.__dict__:  # functools.cached_property keeps its value in the instance dict
+            moved.__dict__[name] = problem.__dict__[name]
+    return moved
 
 
 #: bump when what :func:`_store_vehicle` writes changes

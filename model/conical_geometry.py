@@ -33,7 +33,12 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["wickens_parameters", "knife_edge_cone", "wheel_radius_for", "consistent_conical"]
+__all__ = ["wickens_parameters", "knife_edge_cone", "wheel_radius_for", "consistent_conical",
+           "CONICAL_SYMBOLIC_NAMES", "SymbolicConicalContact"]
+
+#: parameters of the conical contact that may be symbolic inputs of the vehicle
+#: (``build_vehicle(symbolic=...)``): one build serves every conicity / contact angle
+CONICAL_SYMBOLIC_NAMES = ("conicity", "delta_0", "epsilon", "sigma")
 
 
 def wickens_parameters(delta_0: float, r_0: float, d_0: float, wheel_radius: float, rail_radius: float
@@ -110,3 +115,66 @@ def consistent_conical(conicity: float, delta_0: float, r_0: float, d_0: float, 
     sigma = d_0 * t / (d_0 - r_0 * t)
     return {"delta_0": delta_0, "conicity": conicity, "epsilon": eps, "sigma": sigma,
             "wheel_radius": wheel_radius_for(conicity, delta_0, r_0, d_0, rail_radius)}
+
+
+class SymbolicConicalContact:
+    """The linear conical contact with some of :data:`CONICAL_SYMBOLIC_NAMES` as CasADi SX symbols.
+
+    What :func:`railhunt.model.vehicle.build_vehicle` reads of a contact model (``kind``,
+    ``points``, ``y_min``, ``y_max`` in m, ``N_ref`` in N, ``table`` and ``geometry(y)``), with
+    the expressions of the conical contact (``railhunt.model.contact``, module docstring)
+    written in the same operations on the same operands, so that a vehicle built with the
+    symbols and evaluated at values gives the numbers of the vehicle built at those values:
+
+        r_L,R = R_0 +- lambda y,   delta_L,R = delta_0 +- epsilon y / d_0,   phi_w = sigma y / d_0,
+        dphi/dy = sigma / d_0,     N_ref = W / (2 cos delta_0).
+
+    The other keys (creep coefficients, semi-axes, shares, rail positions) do not depend on
+    these four and are those of ``reference``, the numeric conical contact model of the
+    parameters the vehicle is built from.
+
+    Parameters
+    ----------
+    reference : railhunt.model.contact.ConicalContactModel
+        The contact at the parameter values (its ``kind`` must be ``"conical"``).
+    params : Params
+        R_0, d_0 (m), W (N) and the values of the conical parameters that stay numbers.
+    symbols : dict name -> casadi.SX
+        The symbolic ones (names from :data:`CONICAL_SYMBOLIC_NAMES`).
+    """
+
+    kind = "conical"
+
+    def __init__(self, reference, params, symbols) -> None:
+        import casadi as ca
+
+        if getattr(reference, "kind", "") != "conical":
+            raise ValueError(f"symbolic {sorted(symbols)} need the conical contact, got {getattr(reference, 'kind', '')!r}")
+        unknown = set(symbols) - set(CONICAL_SYMBOLIC_NAMES)
+        if unknown:
+            raise ValueError(f"{sorted(unknown)} are not conical-contact parameters {CONICAL_SYMBOLIC_NAMES}")
+        self.reference = reference
+        self.points, self.table = tuple(reference.points), None
+        self.y_min, self.y_max = float(reference.y_min), float(reference.y_max)
+        c, v = params.conical, params.vehicle
+        self._R0, self._d0 = float(v.R_0), float(v.d_0)
+        self._value = {name: symbols.get(name, float(getattr(c, name))) for name in CONICAL_SYMBOLIC_NAMES}
+        delta0 = self._value["delta_0"]
+        # the numeric model's N_ref = W / (2 cos delta_0) (railhunt.model.contact.conical_contact_model)
+        self.N_ref = (float(v.W) / (2.0 * ca.cos(delta0)) if "delta_0" in symbols
+                      else float(reference.N_ref))
+
+    def geometry(self, y):
+        """Every key of the conical contact at the lateral shift ``y`` (m; an SX scalar): SX expressions."""
+        g = dict(self.reference.geometry(y))
+        R0, d0 = self._R0, self._d0
+        lam, delta0, eps, sigma = (self._value[k] for k in CONICAL_SYMBOLIC_NAMES)
+        g.update({"r_L": R0 + lam * y, "r_R": R0 - lam * y,
+                  "delta_L": delta0 + eps * y / d0, "delta_R": delta0 - eps * y / d0,
+                  "phi_w": sigma * y / d0, "dphi_dy": sigma / d0 + 0 * y})
+        return g
+
+    def centred_rolling_radius(self) -> float:
+        """r0 (m) of the centred wheelset: R_0 for every conicity (the reference's value)."""
+        g0 = self.reference.geometry(0.0)
+        return 0.5 * (float(g0["r_L"]) + float(g0["r_R"]))

@@ -138,6 +138,7 @@ from typing import Any, Iterable, Mapping, Sequence
 import casadi as ca
 import numpy as np
 
+from railhunt.model.conical_geometry import CONICAL_SYMBOLIC_NAMES, SymbolicConicalContact
 from railhunt.model.params import Params, load_params
 from railhunt.model.suspension import (
     BODY_COORDS, Damper, Point, SeriesSpringDamper, Spring, point_displacement,
@@ -598,7 +599,11 @@ def build_vehicle(params: Params | None = None, gyro: str = "both", contact: Any
         (in flange contact one step misses the loads by 1-20 %), "one_step" for one-point models:
         it keeps their recorded (golden) results, although it raises the rigid
         tables' linear critical speed by 2.55 km/h (310.34 vs 307.80 km/h, gyro "none").
-    symbolic : vehicle parameter names (e.g. ``("k_px", "c_sx")``) made inputs of ``rhs_p``.
+    symbolic : vehicle parameter names (e.g. ``("k_px", "c_sx")``) made inputs of ``rhs_p``; with the
+        conical contact also its ``conicity``, ``delta_0`` (rad), ``epsilon``, ``sigma``
+        (:data:`~railhunt.model.conical_geometry.CONICAL_SYMBOLIC_NAMES`; the load ``N_ref`` then follows
+        delta_0): one build for every conical contact, the same numbers as a build at the values.
+        The Vehicle's ``contact`` is then the numeric contact of ``params`` (the values it was built at).
     printed : switches of the printed equations (:mod:`railhunt.model.printed`); default: the parameter
         key ``params.printed`` ("" = none); a non-empty argument replaces the key.
     """
@@ -624,8 +629,8 @@ def build_vehicle(params: Params | None = None, gyro: str = "both", contact: Any
     symbolic = tuple(symbolic)
     allowed = symbolic_parameter_names()
     for name in symbolic:
-        if name not in allowed:
-            raise ValueError(f"{name!r} cannot be symbolic; choose from {allowed}")
+        if name not in allowed + CONICAL_SYMBOLIC_NAMES:
+            raise ValueError(f"{name!r} cannot be symbolic; choose from {allowed + CONICAL_SYMBOLIC_NAMES}")
 
     P: dict[str, Any] = {k: float(v) for k, v in params.as_dict().items() if isinstance(v, (int, float))}
     psym = [ca.SX.sym(name) for name in symbolic]
@@ -634,22 +639,29 @@ def build_vehicle(params: Params | None = None, gyro: str = "both", contact: Any
     V = ca.SX.sym("speed_ms")
     x = ca.SX.sym("x", N_STATES)
     p = ca.vertcat(V, *psym)
+    contact_symbols = {name: s for name, s in zip(symbolic, psym) if name in CONICAL_SYMBOLIC_NAMES}
+    model_contact = contact  # the contact the equations see: with the symbolic conical parameters, if any
+    if contact_symbols:
+        if normal_loads != "one_step":  # the load-slope functions are cached per numeric N_ref
+            raise ValueError(f"symbolic {sorted(contact_symbols)} need normal_loads='one_step'")
+        model_contact = SymbolicConicalContact(contact, params, contact_symbols)
     # the equations with the tables' values as symbols G_w, then the tables substituted: f is the same
     # expression, and its Jacobian follows by the chain rule with one derivative lookup per wheelset
     # (_chain_rule_jacobian) instead of one per AD direction
-    geo = _wheel_geometry(contact, _curvature_smoothing(P, contact))
+    geo = _wheel_geometry(model_contact, _curvature_smoothing(P, contact), p if contact_symbols else None)
     G = {w: ca.SX.sym(f"geometry_{w}", geo.n_out()) for w in WHEELSETS}
     symbols = {w: {geo.name_out(i): G[w][i] for i in range(geo.n_out())} for w in WHEELSETS}
-    xdot_g, outs_g = _equations(x, V, P, contact, gyro, roll_rate, saturation, normal_loads, printed, symbols)
+    xdot_g, outs_g = _equations(x, V, P, model_contact, gyro, roll_rate, saturation, normal_loads, printed, symbols)
     out_names = list(outs_g)
     core = ca.Function("railhunt_core", [x, p, *G.values()], [xdot_g, *(outs_g[k] for k in out_names)])
     y_of = {w: x[STATE_NAMES.index(f"y_{w}")] for w in WHEELSETS}
-    looked_up = [ca.vertcat(*geo(y_of[w])) for w in WHEELSETS]
+    geo_args = (p,) if contact_symbols else ()  # the geometry's own inputs besides y
+    looked_up = [ca.vertcat(*geo(y_of[w], *geo_args)) for w in WHEELSETS]
     xdot, *out_values = core(x, p, *looked_up)
     # common subexpressions merged (the same operations, so the same values bit for bit): the chain-rule
     # Jacobian 79k instead of 99k SX instructions, 27 instead of 32 us per compiled call (elastic contact)
     xdot = ca.cse(xdot)
-    jac_x = ca.cse(_chain_rule_jacobian(xdot_g, x, p, G, geo, y_of, looked_up))
+    jac_x = ca.cse(_chain_rule_jacobian(xdot_g, x, p, G, geo, y_of, looked_up, geo_args))
 
     par_names = ("speed",) + symbolic
     p_nominal = np.array([0.0] + [float(params.get(n)) for n in symbolic])
@@ -667,7 +679,7 @@ def build_vehicle(params: Params | None = None, gyro: str = "both", contact: Any
 
 
 def _chain_rule_jacobian(xdot_g, x, p, G: Mapping[str, Any], geo: ca.Function, y_of: Mapping[str, Any],
-                         looked_up: Sequence[Any]):
+                         looked_up: Sequence[Any], geo_args: Sequence[Any] = ()):
     """Dense ``d xdot / d x`` (SX) by the chain rule through the wheelsets' table lookups.
 
     ``xdot_g`` is the right-hand side with each wheelset's table values as the symbols ``G[w]``:
@@ -675,11 +687,14 @@ def _chain_rule_jacobian(xdot_g, x, p, G: Mapping[str, Any], geo: ca.Function, y
     lookups ``looked_up`` and ``dG_w/dy_w`` by one derivative lookup at ``y_w``.  CasADi's AD of
     the composed f differentiates every lookup once per forward direction (252 B-spline calls in
     the Jacobian of the elastic vehicle against 12 in f, most of its cost); here there are 12 + 12.
-    The value is the same Jacobian (tests/model/test_vehicle_jacobian.py).
+    The value is the same Jacobian (tests/model/test_vehicle_jacobian.py).  ``geo_args``: the
+    inputs of ``geo`` after y (the parameter vector ``p`` when the contact has symbolic parameters).
     """
     n = x.numel()
     ysym = ca.SX.sym("y")
-    dgeo = ca.Function("wheel_geometry_slope", [ysym], [ca.jacobian(ca.vertcat(*geo(ysym)), ysym)])
+    arg_syms = [ca.SX.sym(f"geometry_input_{k}", a.sparsity()) for k, a in enumerate(geo_args)]
+    dgeo = ca.Function("wheel_geometry_slope", [ysym, *arg_syms],
+                       [ca.jacobian(ca.vertcat(*geo(ysym, *arg_syms)), ysym)])
     dG = {w: ca.SX.sym(f"dgeometry_{w}", G[w].numel()) for w in G}
     J = ca.jacobian(xdot_g, x)
     for w in G:
@@ -688,7 +703,7 @@ def _chain_rule_jacobian(xdot_g, x, p, G: Mapping[str, Any], geo: ca.Function, y
         pick[0, STATE_NAMES.index(f"y_{w}")] = 1.0
         J = J + ca.mtimes(column, ca.sparsify(pick))
     core = ca.Function("railhunt_core_jac", [x, p, *G.values(), *dG.values()], [ca.densify(J)])
-    return core(x, p, *looked_up, *(dgeo(y_of[w]) for w in G))
+    return core(x, p, *looked_up, *(dgeo(y_of[w], *geo_args) for w in G))
 
 
 def _equations(x, V, P, contact, gyro, roll_rate, saturation, normal_loads, printed=(), geometry=None):
@@ -728,22 +743,28 @@ def _equations(x, V, P, contact, gyro, roll_rate, saturation, normal_loads, prin
     return ca.vertcat(*[ca.SX(e) for e in xdot]), {k: ca.vertcat(*[ca.SX(e) for e in v]) for k, v in outs.items()}
 
 
-def _wheel_geometry(contact, curvature_smoothing: float = 0.0) -> ca.Function:
+def _wheel_geometry(contact, curvature_smoothing: float = 0.0, parameters: Any = None) -> ca.Function:
     """``y (m) -> every contact-geometry quantity of a wheelset`` (one output per key, sorted).
 
     The contact model's geometry and the slaved derivatives (:func:`_slaved_derivatives`):
     all that a wheelset's equations take from the contact tables, as a function of its
-    lateral displacement alone.
+    lateral displacement alone; with ``parameters`` (the SX vector ``p`` of the vehicle, for a
+    contact whose geometry holds symbols of it: :class:`~railhunt.model.conical_geometry.SymbolicConicalContact`)
+    a function ``(y, p)``.
     """
     ysym = ca.SX.sym("y")
     g_sym = contact.geometry(ysym)
     keys = sorted(g_sym)
-    gfun = ca.Function("contact_geometry", [ysym], [ca.SX(g_sym[k]) for k in keys], ["y"], keys)
-    slaved = _slaved_derivatives(contact, ysym, g_sym, curvature_smoothing)
-    g = dict(gfun(y=ysym))
-    g.update(slaved(y=ysym))
+    inputs, names_in = ([ysym], ["y"]) if parameters is None else ([ysym, parameters], ["y", "p"])
+    gfun = ca.Function("contact_geometry", inputs, [ca.SX(g_sym[k]) for k in keys], names_in, keys)
+    if parameters is None:
+        slaved = _slaved_derivatives(contact, ysym, g_sym, curvature_smoothing)
+    else:
+        slaved = _affine_slaved_derivatives(ysym, parameters, g_sym)
+    g = dict(gfun.call(dict(zip(names_in, inputs))))
+    g.update(slaved.call(dict(zip(names_in, inputs))))
     names = sorted(g)
-    return ca.Function("wheel_geometry", [ysym], [g[k] for k in names], ["y"], names)
+    return ca.Function("wheel_geometry", inputs, [g[k] for k in names], names_in, names)
 
 
 def _curvature_smoothing(P: Mapping[str, Any], contact) -> float:
@@ -799,6 +820,8 @@ def _rigid_body_accelerations(Q: Mapping[str, list], P: Mapping[str, Any]) -> di
 
 def _centred_rolling_radius(contact) -> float:
     """r0 (m): mean rolling radius of the centred wheelset's tread points."""
+    if hasattr(contact, "centred_rolling_radius"):  # symbolic parameters: the same for all their values
+        return contact.centred_rolling_radius()
     g0 = contact.geometry(0.0)
     return 0.5 * (float(ca.DM(g0["r_L"])) + float(ca.DM(g0["r_R"])))
 
@@ -913,6 +936,27 @@ def _derailment_outputs(points, cols, per_side, N_wheel, mu) -> dict[str, Any]:
         out.update({f"Y_{side}": Y, f"Q_{side}": Qv, f"Y_over_Q_{side}": Y / Qv, f"delta_nadal_{side}": delta,
                     f"nadal_limit_{side}": nadal_limit(delta, mu)})
     return out
+
+
+def _affine_slaved_derivatives(ysym, parameters, g_sym) -> ca.Function:
+    """The slaved derivatives of :func:`_slaved_derivatives` for a geometry affine in y with symbolic
+    coefficients (the conical contact with symbolic parameters): ``(y, p) -> dz_dy, dphi_dy_ad,
+    d2z_dy2, d2phi_dy2``, the AD derivatives themselves.
+
+    :func:`_slaved_derivatives` samples the same AD expressions and, finding them constant (as for
+    the numeric conical contact), uses the sampled value; the expression evaluated at the
+    parameters' values is that value (the same operations on the same numbers).
+    """
+    names = {"dz_dy": ("z_w", 1), "dphi_dy_ad": ("phi_w", 1), "d2z_dy2": ("z_w", 2), "d2phi_dy2": ("phi_w", 2)}
+    exprs = {}
+    for out, (key, order) in names.items():
+        e = ca.SX(g_sym[key])
+        for _ in range(order):
+            e = ca.jacobian(e, ysym)
+        if ca.depends_on(e, ysym):
+            raise ValueError(f"{out} of a contact with symbolic parameters depends on y (an affine geometry is needed)")
+        exprs[out] = e + 0 * ysym
+    return ca.Function("slaved_kinematics", [ysym, parameters], list(exprs.values()), ["y", "p"], list(exprs))
 
 
 def _slaved_derivatives(contact, ysym, g_sym, curvature_smoothing: float = 0.0) -> ca.Function:

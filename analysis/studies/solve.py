@@ -217,10 +217,18 @@ class SolveResult:
 
 # ---------------------------------------------------------------------------- helpers
 def hopf_speed_at(params: Params, gyro: str, settings: SolveSettings) -> dict[str, Any]:
-    """Linear critical speed, Hopf point and mode of the first crossing for ``params`` (km/h)."""
-    from railhunt.analysis.studies.linear import _critical_on, _public, _speed_grid
+    """Linear critical speed, Hopf point and mode of the first crossing for ``params`` (km/h).
 
-    setup = vehicle_problem(params, gyro, saturation=settings.saturation)
+    With the conical contact its parameters (conicity, delta_0, epsilon, sigma) are symbolic
+    inputs of the vehicle, so that one build per gyro case serves every conical contact (the
+    scalar route's iterates, the conicity studies): the right-hand side is the same bit for bit
+    as that of a vehicle built at the values, its Jacobian the same to rounding (1e-16 relative).
+    """
+    from railhunt.analysis.studies.linear import _critical_on, _public, _speed_grid
+    from railhunt.model.conical_geometry import CONICAL_SYMBOLIC_NAMES
+
+    symbolic = CONICAL_SYMBOLIC_NAMES if params.contact.model == "conical" else ()
+    setup = vehicle_problem(params, gyro, symbolic=symbolic, saturation=settings.saturation)
     grid = _speed_grid(settings.scan_vmin_kmh, settings.scan_vmax_kmh, step_kmh=settings.scan_step_kmh)
     return _public(_critical_on(setup, setup.problem.p0.copy(), grid, compute_l1=False))
 
