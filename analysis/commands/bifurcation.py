@@ -223,8 +223,8 @@ def continuation_run(params: Any, gyro: str, settings: Any, folder: Path | None 
     then replaces ``settings``) the whole diagram is computed
     (:mod:`railhunt.analysis.studies.diagram`): the large-amplitude branch goes to
     :data:`LARGE_BRANCH` point by point as well, and the result gets ``large_amplitude_fold_kmh``,
-    ``large_fold``, ``neimark_sacker_kmh``, ``branches`` and ``diagram`` (status, message,
-    simulation start, timings).
+    ``large_fold``, ``large_fold_seed`` (that fold with its orbit and mesh), ``neimark_sacker_kmh``,
+    ``branches`` and ``diagram`` (status, message, simulation start, timings).
     Returns the small branch's JSON with ``branch``, ``large_branch`` and ``plot`` (paths or None).
     """
     from railhunt.analysis.studies import continuation
@@ -258,6 +258,7 @@ def continuation_run(params: Any, gyro: str, settings: Any, folder: Path | None 
         out = dict(whole.small)
         d = whole.to_json()
         out.update(large_amplitude_fold_kmh=whole.large_amplitude_fold_kmh, large_fold=whole.large_fold,
+                   large_fold_seed=whole.large_fold_seed,
                    neimark_sacker_kmh=whole.neimark_sacker_kmh, branches=whole.branches,
                    diagram={k: d[k] for k in ("status", "message", "large_start", "timings", "elapsed_s",
                                               "large_points", "options")})

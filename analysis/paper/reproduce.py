@@ -160,13 +160,19 @@ class _Context:
 
 @dataclass(frozen=True)
 class _Part:
-    """One task: ``fn(context, *args) -> (result, figures)`` for part ``name`` of ``section`` ("" = the whole section)."""
+    """One task: ``fn(context, *args) -> (result, figures)`` for part ``name`` of ``section`` ("" = the whole section).
+
+    A part with ``inputs`` (tags of other parts) is called ``fn(context, *args, inputs={tag: stored part})``
+    once those of them that this run plans have finished (computed now or reused).
+    """
 
     section: str
     name: str
     fn: Callable[..., tuple[dict, dict]]
     args: tuple = ()
     after: tuple[str, ...] = ()      # tags of preparation tasks that must finish first
+    inputs: tuple[str, ...] = ()     # tags of parts whose stored results the part reads
+    priority: int | None = None      # start order on the workers (default: the section's, _PRIORITY)
 
     @property
     def tag(self) -> str:
@@ -181,11 +187,17 @@ def _jsonable(obj: Any) -> Any:
     return json.loads(json.dumps(to_jsonable(obj), default=str))
 
 
-def _compute(ctx: _Context, part: _Part, key: dict) -> dict[str, Any]:
-    """Run one part (on a worker or inline) and return what is stored for it; a failure is recorded, never raised."""
+def _compute(ctx: _Context, part: _Part, key: dict, given: dict[str, dict] | None = None,
+             pending: tuple[str, ...] = (), *pending_results: dict) -> dict[str, Any]:
+    """Run one part (on a worker or inline) and return what is stored for it; a failure is recorded, never raised.
+
+    The part's inputs are the stored parts ``given`` (finished before it was submitted) and the results of the
+    tasks ``pending``, in that order, ``pending_results``.
+    """
     t0 = time.perf_counter()
     try:
-        result, figures = part.fn(ctx, *part.args)
+        kw = {"inputs": {**(given or {}), **dict(zip(pending, pending_results))}} if part.inputs else {}
+        result, figures = part.fn(ctx, *part.args, **kw)
         status, message = "ok", ""
     except Exception as err:  # one failed part must not lose the others
         result, figures = {}, {}
@@ -355,22 +367,47 @@ def _what_reproduces(ctx: _Context):
     return what_reproduces(_paper_params(ctx.params), quick=ctx.options.quick, log=ctx.log), {}
 
 
-def _figure8(ctx: _Context, g: str):
-    import matplotlib.pyplot as plt
-
-    from railhunt.analysis.commands.bifurcation import brute_force_run, continuation_run
-    from railhunt.analysis.plots.bifurcation import plot_bifurcation
-    from railhunt.analysis.studies.brute_force import STORE_FILE, BruteForceSettings
-    from railhunt.analysis.studies.brute_force import integration_method as brute_force_method
+def _figure8_large_settings(options: ReproduceOptions) -> Any:
+    """The whole diagram's settings of Figure 8: the small branch to ``continuation_vmax_kmh``, the large one
+    from a large disturbance at 600 km/h."""
     from railhunt.analysis.studies.continuation import ContinuationStudySettings
     from railhunt.analysis.studies.diagram import DiagramSettings
+
+    small = ContinuationStudySettings(vmax_kmh=options.continuation_vmax_kmh)
+    return DiagramSettings(small=small, large_speed_kmh=600.0, large_y0_mm=DISTURBANCES_MM["large"],
+                           large_points_after_fold=options.large_points_after_fold,
+                           large_steps_max=options.large_steps_max, large_trivial_tol=options.large_trivial_tol)
+
+
+def _figure8_diagram(ctx: _Context, g: str):
+    """Figure 8's continuation for one gyro case on the flange contact: the small branch and the large one."""
+    from railhunt.analysis.commands.bifurcation import continuation_run
+
+    folder = ctx.out / "figure8" / g
+    folder.mkdir(parents=True, exist_ok=True)
+    large = _figure8_large_settings(ctx.options)
+    co = continuation_run(_flange_params(ctx.params), g, large.small, folder, large=large)
+    return {"hopf_speed_kmh": {g: co.get("hopf_speed_kmh")},
+            "nonlinear_critical_speed_kmh": {g: co.get("nonlinear_critical_speed_kmh")},
+            "large_amplitude_fold_kmh": {g: co.get("large_amplitude_fold_kmh")},
+            "large_fold_seed": {g: co.get("large_fold_seed")},
+            "continuation": {g: {k: co.get(k) for k in ("hopf_speed_kmh", "nonlinear_critical_speed_kmh", "folds",
+                                                         "status", "message", "branch_end", "elapsed_s",
+                                                         "special_points", "n_points", "branch", "large_branch",
+                                                         "large_amplitude_fold_kmh", "large_fold",
+                                                         "neimark_sacker_kmh", "branches", "diagram")}}}, {}
+
+
+def _figure8_ramp(ctx: _Context, g: str):
+    """Figure 8's True's ramp for one gyro case: on the flange contact of the continuation (RK4 in C: up into
+    flange hunting and back down out of it, brute_force.integration_method); --quick keeps the rigid tables, whose
+    short ramp near the Hopf speed stops at the table's end above the Neimark-Sacker speed."""
+    from railhunt.analysis.commands.bifurcation import brute_force_run
+    from railhunt.analysis.studies.brute_force import STORE_FILE, BruteForceSettings
+    from railhunt.analysis.studies.brute_force import integration_method as brute_force_method
     from railhunt.model.errors import InputError
 
-    p = _flange_params(ctx.params)
-    # the full run ramps on the continuation's flange contact (RK4 in C: up into flange hunting and back down
-    # out of it, brute_force.integration_method); --quick keeps the rigid tables, whose short ramp near the Hopf
-    # speed stops at the table's end above the Neimark-Sacker speed
-    p_ramp = p if ctx.options.brute_force_flange else _paper_params(ctx.params)
+    p_ramp = _flange_params(ctx.params) if ctx.options.brute_force_flange else _paper_params(ctx.params)
     vmin, vmax, step = ctx.options.brute_force
     folder = ctx.out / "figure8" / g
     folder.mkdir(parents=True, exist_ok=True)
@@ -383,41 +420,63 @@ def _figure8(ctx: _Context, g: str):
         for f in folder.glob("brute_force*"):
             f.unlink()
         bf = brute_force_run(p_ramp, g, bf_settings, folder)
-    small = ContinuationStudySettings(vmax_kmh=ctx.options.continuation_vmax_kmh)
-    co = continuation_run(p, g, small, folder, large=DiagramSettings(
-        small=small, large_speed_kmh=600.0, large_y0_mm=DISTURBANCES_MM["large"],
-        large_points_after_fold=ctx.options.large_points_after_fold, large_steps_max=ctx.options.large_steps_max,
-        large_trivial_tol=ctx.options.large_trivial_tol))
     ramp_contact = f"the {FLANGE_CONTACT} contact, RK4" if ctx.options.brute_force_flange else "the rigid tables"
-    res = {"ramp_contact": {g: ramp_contact}, "hopf_speed_kmh": {g: co.get("hopf_speed_kmh")},
-           "nonlinear_critical_speed_kmh": {g: co.get("nonlinear_critical_speed_kmh")},
-           "large_amplitude_fold_kmh": {g: co.get("large_amplitude_fold_kmh")},
-           "continuation": {g: {k: co.get(k) for k in ("hopf_speed_kmh", "nonlinear_critical_speed_kmh", "folds",
-                                                        "status", "message", "branch_end", "elapsed_s",
-                                                        "special_points", "n_points", "branch", "large_branch",
-                                                        "large_amplitude_fold_kmh", "large_fold",
-                                                        "neimark_sacker_kmh", "branches", "diagram")}},
-           "brute_force": {g: {k: bf.get(k) for k in ("hopf_speed_kmh", "nonlinear_critical_speed_kmh",
-                                                       "hopf_bracket_kmh", "nonlinear_critical_bracket_kmh",
-                                                       "status", "message", "elapsed_s", "branch")}}}
+    return {"ramp_contact": {g: ramp_contact},
+            "brute_force": {g: {k: bf.get(k) for k in ("hopf_speed_kmh", "nonlinear_critical_speed_kmh",
+                                                        "hopf_bracket_kmh", "nonlinear_critical_bracket_kmh",
+                                                        "status", "message", "elapsed_s", "branch")}}}, {}
+
+
+def _input_result(inputs: dict[str, dict], tag: str) -> dict[str, Any]:
+    """The result of the finished input part ``tag``; RuntimeError when it failed."""
+    got = inputs[tag]
+    if got.get("status") != "ok":
+        raise RuntimeError(f"part {tag} failed: {got.get('message')}")
+    return got["result"]
+
+
+def _figure8(ctx: _Context, g: str, *, inputs: dict[str, dict]):
+    """Figure 8 for one gyro case from its two parts: the continuation's branches and the ramp's points."""
+    import matplotlib.pyplot as plt
+
+    from railhunt.analysis.plots.bifurcation import plot_bifurcation
+
+    co = _input_result(inputs, f"figure8.{g}.diagram")["continuation"][g]
+    bf = _input_result(inputs, f"figure8.{g}.ramp")["brute_force"][g]
     fig, ax = plt.subplots(figsize=(7, 4.5))
     folds = list(co.get("folds") or []) + ([co["large_fold"]] if co.get("large_fold") else [])
     plot_bifurcation(continuation=co.get("branch"), brute_force=bf.get("branch"), ax=ax,
                      folds=folds, hopf_speed_kmh=co.get("hopf_speed_kmh"), large_amplitude=co.get("large_branch"),
                      title=f"Bifurcation diagram, gyro {g} (c_sx = 2.453e5 N s/m, {FLANGE_CONTACT} contact)")
-    return res, {f"fig8_{g}": _save_figure(fig, ctx.fig(f"fig8_bifurcation_{g}"), dpi=110)}
+    return {}, {f"fig8_{g}": _save_figure(fig, ctx.fig(f"fig8_bifurcation_{g}"), dpi=110)}
 
 
-def _tables45(ctx: _Context, g: str):
+def _tables45(ctx: _Context, g: str, *, inputs: dict[str, dict] | None = None):
     """Tables 4-5 for one gyro case; the full set also gets the large-branch v_n at every row (on the flange
-    contact, Figure 8's large-branch settings; --quick: the nominal row's comes from Figure 8 alone)."""
-    from railhunt.analysis.paper.tables import large_table_settings, tables_4_5
+    contact, Figure 8's large-branch settings; --quick: the nominal row's comes from Figure 8 alone).
+
+    The large fold at the nominal row, which seeds the rows' curves, is Figure 8's (``inputs``: its finished
+    diagram part) when that diagram was computed with the same settings; else it is computed here.
+    """
+    from dataclasses import replace
+
+    from railhunt.analysis.paper.tables import TABLE_C_SX_NOMINAL, large_table_settings, tables_4_5
 
     if not ctx.options.tables45_full:
         return tables_4_5(ctx.params, gyros=(g,), k_px_values=(1.37e7,), c_sx_values=(2.453e5,)), {}
     large = large_table_settings(ctx.options.continuation_vmax_kmh, large_steps_max=ctx.options.large_steps_max,
                                  large_trivial_tol=ctx.options.large_trivial_tol)
-    return tables_4_5(ctx.params, gyros=(g,), large=True, large_settings=large), {}
+    seeds = None
+    diagram = (inputs or {}).get(f"figure8.{g}.diagram")
+    # the two settings differ only in how far the large branch is traced past its fold and upwards: the fold
+    # of the downward trace, the seed, is the same
+    beyond_fold = {"large_points_after_fold": large.large_points_after_fold, "large_vmax_kmh": large.large_vmax_kmh}
+    same = replace(_figure8_large_settings(ctx.options), **beyond_fold) == large
+    if (diagram is not None and diagram.get("status") == "ok" and same
+            and float(_flange_params(ctx.params).get("c_sx")) == TABLE_C_SX_NOMINAL):
+        seed = _get(diagram, "result", "large_fold_seed", g)
+        seeds = {g: seed} if seed is not None and seed.get("fold") is not None else None
+    return tables_4_5(ctx.params, gyros=(g,), large=True, large_settings=large, large_seeds=seeds), {}
 
 
 def own_speeds_kmh(hopf_speed_kmh: float | None, tags: tuple[str, ...]) -> dict[str, float]:
@@ -484,8 +543,13 @@ def _plan(options: ReproduceOptions) -> dict[str, list[_Part]]:
         "tables23": [_Part("tables23", name, _linear_table, (name,)) for name in LINEAR_TABLES],
         "conicity": [_Part("conicity", "", _conicity)],
         "what_reproduces": [_Part("what_reproduces", "", _what_reproduces)],
-        "figure8": [_Part("figure8", g, _figure8, (g,)) for g in options.gyro_cases],
-        "tables45": [_Part("tables45", g, _tables45, (g,)) for g in ("both", "none")],
+        "figure8": [part for g in options.gyro_cases for part in (
+            _Part("figure8", f"{g}.ramp", _figure8_ramp, (g,), priority=80),
+            _Part("figure8", f"{g}.diagram", _figure8_diagram, (g,), priority=90),
+            _Part("figure8", g, _figure8, (g,), inputs=(f"figure8.{g}.ramp", f"figure8.{g}.diagram"), priority=85))],
+        "tables45": [_Part("tables45", g, _tables45, (g,),
+                           inputs=(f"figure8.{g}.diagram",) if options.tables45_full else (), priority=85)
+                     for g in ("both", "none")],
         "simulations": [_Part("simulations", tag, _simulations, (tag, v), after=compile_tags)
                         for tag, v in PAPER_SPEEDS_KMH.items()],
     }
@@ -526,8 +590,12 @@ class _Run:
             self.compiling = True
             for g in SIMULATION_GYROS:  # each compiled right-hand side built once, by one task
                 self.pool.submit(f"compile.{g}", _compiled_rk4, self.ctx, g, priority=_PRIORITY[part.section] + 5)
-        self.pool.submit(part.tag, _compute, self.ctx, part, self.store.key(part), priority=_PRIORITY[part.section],
-                         after=after)
+        planned = [t for t in part.inputs if t in self.by_tag]
+        given = {t: self.stored[t] for t in planned if t in self.stored}
+        pending = tuple(t for t in planned if t not in self.stored)
+        priority = _PRIORITY[part.section] if part.priority is None else part.priority
+        self.pool.submit(part.tag, _compute, self.ctx, part, self.store.key(part), given, pending, priority=priority,
+                         after=after, inputs=pending)
 
     def finished(self, part: _Part, sec: dict[str, Any]) -> None:
         """Keep a finished part; store its section when complete; start the own-speed time histories when due."""
@@ -537,7 +605,7 @@ class _Run:
             self.done[part.section] = sec if not part.name else self.store.section(part.section, parts, self.stored)
             if self.on_section is not None:
                 self.on_section(part.section, self.done[part.section])
-        if part.tag == "figure8.none":
+        if part.tag == "figure8.none.diagram":
             self.start_own_speeds(_get(sec, "result", "hopf_speed_kmh", "none"))
 
     def start_own_speeds(self, hopf_kmh: float | None) -> None:
@@ -558,9 +626,9 @@ class _Run:
         for parts in list(self.plan.values()):
             for part in parts:
                 self.start(part)
-        if not self.own_speeds_started and "none" not in (p.name for p in self.plan.get("figure8", [])):
+        if not self.own_speeds_started and "none.diagram" not in (p.name for p in self.plan.get("figure8", [])):
             # Figure 8 (gyro none) is not part of this run: its stored part if it is of this run, else the fallback
-            stored = self.store.reused(_Part("figure8", "none", _figure8, ("none",)))
+            stored = self.store.reused(_Part("figure8", "none.diagram", _figure8_diagram, ("none",)))
             self.start_own_speeds(_get(stored, "result", "hopf_speed_kmh", "none"))
         self.say(f"{self.n_parts - len(self.stored)} of {self.n_parts} parts to compute "
                  + ("in this process" if self.pool.inline else f"on {self.pool.n_workers} workers"))

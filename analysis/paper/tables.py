@@ -415,7 +415,8 @@ def tables_4_5(params: Params | None = None, gyros: Sequence[str] = ("both", "no
                k_px_values: Sequence[float] = (1.315e7, 1.370e7, 1.425e7),
                c_sx_values: Sequence[float] = (2.355e5, 2.453e5, 2.551e5),
                c_sx_nominal: float = TABLE_C_SX_NOMINAL, progress: bool = False, method: str = "curve",
-               large: bool = False, large_settings: DiagramSettings | None = None, **options: Any) -> dict[str, Any]:
+               large: bool = False, large_settings: DiagramSettings | None = None,
+               large_seeds: Mapping[str, dict[str, Any]] | None = None, **options: Any) -> dict[str, Any]:
     """The paper's Tables 4 and 5 recomputed: v_b (Hopf) and v_n (fold) next to the paper's values.
 
     Table 4 varies k_px at c_sx = ``c_sx_nominal`` (the paper's nominal 2.453e5 N s/m, not the
@@ -436,7 +437,7 @@ def tables_4_5(params: Params | None = None, gyros: Sequence[str] = ("both", "no
     the lowest speed of the large-amplitude (flange) branch.  With ``large=True`` every row also
     gets that one, ``v_n_large_kmh`` (with ``large_amplitude_mm``, ``large_frequency_hz`` and
     ``large_note``), from :func:`large_fold_rows` on the flange contact with ``large_settings``
-    (default :func:`large_table_settings`); its info is ``large_info``.
+    (default :func:`large_table_settings`; ``large_seeds``: its ``seeds``); its info is ``large_info``.
 
     Returns
     -------
@@ -502,7 +503,7 @@ def tables_4_5(params: Params | None = None, gyros: Sequence[str] = ("both", "no
     t5 = [row(g, k_px0, c, paper.TABLE5, c) for g in gyros for c in c_sx_values]
     out = {"table4": t4, "table5": t5, "c_sx_nominal": c_sx_nominal, "method": method, "curve_info": info}
     if large:
-        lr = large_fold_rows(params, gyros, k_px_values, c_sx_values, c_sx_nominal, large_settings)
+        lr = large_fold_rows(params, gyros, k_px_values, c_sx_values, c_sx_nominal, large_settings, large_seeds)
         for name in ("table4", "table5"):
             for r, q in zip(out[name], lr[name]):
                 assert (r["gyro"], r["k_px"], r["c_sx"]) == (q["gyro"], q["k_px"], q["c_sx"])
@@ -546,13 +547,12 @@ def flange_params(params: Params) -> Params:
 
 
 def large_branch_fold(setup: VehicleSetup, settings: DiagramSettings) -> dict[str, Any]:
-    """The lowest fold of the large-amplitude branch with its orbit, by the whole diagram's own steps.
+    """The lowest fold of the large-amplitude branch with its orbit, from the whole diagram with ``settings``.
 
-    :func:`railhunt.analysis.studies.diagram.study` reports this fold without its state, so its
-    steps are run here: the small branch (whose largest cycle tells a large cycle from the small
-    one), the simulation from a large disturbance, and the large branch's shooting and downward
-    trace with its fold located (again on twice the mesh when its Floquet data fail the gate).
-    The same code as the diagram's: the same fold for the same ``settings``.
+    :func:`railhunt.analysis.studies.diagram.study` on ``setup``: the small branch (whose largest
+    cycle tells a large cycle from the small one), the simulation from a large disturbance, and
+    the large branch's shooting and traces with its fold located (again on twice the mesh when
+    its Floquet data fail the gate); its ``large_fold_seed``.
 
     Returns
     -------
@@ -565,35 +565,17 @@ def large_branch_fold(setup: VehicleSetup, settings: DiagramSettings) -> dict[st
     from railhunt.analysis.studies import diagram
 
     t0 = time.perf_counter()
-    small = study(setup, settings.small)
-    out: dict[str, Any] = {"fold": None, "steps": None, "branch_steps": None, "refinement": None, "note": ""}
-    if small.status in ("no_hopf", "start_failed"):
-        return {**out, "note": f"small branch: {small.message}", "elapsed_s": time.perf_counter() - t0}
-    small_max = max((r["amplitude_mm"] for r in small.rows), default=0.0)
-    cycle, rec = diagram._large_cycle(setup, settings, small_max)
-    if cycle is None:
-        return {**out, "note": rec["why"], "elapsed_s": time.perf_counter() - t0}
-    large = diagram._trace_large(setup, cycle[0], cycle[1], settings, None, False, t0)
-    steps = large["steps"]["steps_per_period"]
-    folds = [f for f in large["folds"] if f["status"] != "guess"]
-    refinement = large.get("fold_refinement")
-    out.update(branch_steps=steps, refinement=refinement)
-    if not folds:
-        why = (large["start"].get("message") if not large["rows"]
-               else large["traces"].get("down", {}).get("message", ""))
-        return {**out, "note": f"no fold of the large branch: {why}", "elapsed_s": time.perf_counter() - t0}
-    fold = min(folds, key=lambda f: f["speed_kmh"])
-    refined = refinement is not None and refinement.get("status") == "refined" and fold["speed_kmh"] == \
-        refinement.get("speed_kmh")
-    return {**out, "fold": fold, "steps": refinement["steps_per_period"] if refined else steps,
-            "elapsed_s": time.perf_counter() - t0}
+    whole = diagram.study(setup, settings)
+    seed = whole.large_fold_seed or {"fold": None, "steps": None, "branch_steps": None, "refinement": None}
+    note = "" if seed["fold"] is not None else f"{whole.status}: {whole.message}"
+    return {**seed, "note": note, "elapsed_s": time.perf_counter() - t0}
 
 
 def large_fold_rows(params: Params | None = None, gyros: Sequence[str] = ("both", "none"),
                     k_px_values: Sequence[float] = (1.315e7, 1.370e7, 1.425e7),
                     c_sx_values: Sequence[float] = (2.355e5, 2.453e5, 2.551e5),
-                    c_sx_nominal: float = TABLE_C_SX_NOMINAL, settings: DiagramSettings | None = None
-                    ) -> dict[str, Any]:
+                    c_sx_nominal: float = TABLE_C_SX_NOMINAL, settings: DiagramSettings | None = None,
+                    seeds: Mapping[str, dict[str, Any]] | None = None) -> dict[str, Any]:
     """v_n in the paper's sense, the fold of the large-amplitude (flange) branch, at the rows of Tables 4-5.
 
     Per gyro case, on the flange contact (:func:`flange_params`) at the nominal (k_px of
@@ -602,7 +584,9 @@ def large_fold_rows(params: Params | None = None, gyros: Sequence[str] = ("both"
     curves of folds of cycles in (speed, k_px) and (speed, c_sx)
     (:func:`~railhunt.continuation.cycle_fold_curve.fold_of_cycles_curve`) on the mesh the fold
     was located on (compiled RK4, Newton-chord shooting), and each row is a curve read by
-    Newton at its value.  A row the curves do not give, or whose cycle's amplitude leaves
+    Newton at its value.  ``seeds`` (gyro -> :func:`large_branch_fold`'s dict, e.g. a diagram's
+    ``large_fold_seed`` computed with the same parameters and the same large-branch settings) skips
+    the diagram of those gyro cases.  A row the curves do not give, or whose cycle's amplitude leaves
     :data:`LARGE_AMPLITUDE_BAND` times the seed's, has ``v_n_large_kmh`` NaN and a
     ``large_note``; no row is filled in any other way.
 
@@ -621,11 +605,12 @@ def large_fold_rows(params: Params | None = None, gyros: Sequence[str] = ("both"
     for g in gyros:
         t0 = time.perf_counter()
         setup = vehicle_for(params, g, settings.small, k_px=k_px0, c_sx=float(c_sx_nominal))
-        seed = large_branch_fold(setup, settings)
+        given = (seeds or {}).get(g)
+        seed = {"note": "", "elapsed_s": 0.0, **given} if given is not None else large_branch_fold(setup, settings)
         fold = seed["fold"]
         info[g] = {"seed": {"note": seed["note"], "steps_per_period": seed["steps"],
                             "branch_steps_per_period": seed["branch_steps"], "refinement": seed["refinement"],
-                            "elapsed_s": seed["elapsed_s"],
+                            "elapsed_s": seed["elapsed_s"], "given": given is not None,
                             **({k: fold[k] for k in ("speed_kmh", "amplitude_mm", "period_s", "frequency_hz",
                                                     "status", "precision_kmh", "message")} if fold else {})}}
         for par2, vals in (("k_px", k_px_values), ("c_sx", c_sx_values)):

@@ -160,6 +160,9 @@ class DiagramResult:
     large_fold : dict or None
         ``speed_kmh, amplitude_mm, period_s, frequency_hz, status, precision_kmh,
         multipliers`` (moduli, largest first) at that fold.
+    large_fold_seed : dict or None
+        That fold with its orbit and mesh (:func:`large_fold_seed`): seeds the fold's curves in a second
+        parameter.
     branches : list of dict
         Segments of one stability: ``kind`` (:data:`BRANCH_KINDS`), ``stable``,
         ``speed_min_kmh``, ``speed_max_kmh``, ``amplitude_min_mm``, ``amplitude_max_mm``,
@@ -185,6 +188,7 @@ class DiagramResult:
     neimark_sacker_kmh: float
     large_amplitude_fold_kmh: float = math.nan
     large_fold: dict[str, Any] | None = None
+    large_fold_seed: dict[str, Any] | None = field(default=None, repr=False)
     branches: list[dict[str, Any]] = field(default_factory=list)
     large_start: dict[str, Any] = field(default_factory=dict)
     small: dict[str, Any] = field(default_factory=dict, repr=False)
@@ -410,6 +414,28 @@ def _refine_fold_mesh(setup: VehicleSetup, traced: dict[str, Any], down: Continu
 
 
 # ---------------------------------------------------------------------------- study
+def large_fold_seed(large: dict[str, Any]) -> dict[str, Any]:
+    """The lowest fold of a traced large branch (:func:`_trace_large`) with its orbit and mesh: what seeds a
+    curve of such folds in a second parameter (Tables 4-5).
+
+    Returns ``fold`` (the fold row, ``x0`` (n,) as a list, ``period_s``, ``speed_kmh``, ``amplitude_mm``,
+    ``status``, ``precision_kmh``, ...; None when the trace has no fold), ``steps`` (RK4 steps per period of
+    the mesh the fold was located on: the refinement's when it re-located this fold, else the branch's),
+    ``branch_steps``, ``refinement``.
+    """
+    branch_steps = large["steps"]["steps_per_period"] if large.get("steps") else None
+    refinement = large.get("fold_refinement")
+    folds = [f for f in large.get("folds", []) if f["status"] != "guess"]
+    out: dict[str, Any] = {"fold": None, "steps": None, "branch_steps": branch_steps, "refinement": refinement}
+    if not folds:
+        return out
+    fold = min(folds, key=lambda f: f["speed_kmh"])
+    refined = (refinement is not None and refinement.get("status") == "refined"
+               and fold["speed_kmh"] == refinement.get("speed_kmh"))
+    fold = {**fold, "x0": np.asarray(fold["x0"], float).tolist()}
+    return {**out, "fold": fold, "steps": refinement["steps_per_period"] if refined else branch_steps}
+
+
 def study(setup: VehicleSetup, settings: DiagramSettings = DiagramSettings(), *,
           on_point: Callable[[str, dict[str, Any]], None] | None = None, progress: bool = False) -> DiagramResult:
     """Every branch of the vehicle's bifurcation diagram (module docstring).
@@ -474,13 +500,13 @@ def study(setup: VehicleSetup, settings: DiagramSettings = DiagramSettings(), *,
                                       f"({large['traces'].get('down', {}).get('message', '')})"),
                              branches=branches, large_start=rec, large_rows=rows, timings=timings,
                              elapsed_s=time.perf_counter() - t0, **common)
-    fold = min(folds, key=lambda f: f["speed_kmh"])
-    fold = {k: v for k, v in fold.items() if k != "x0"}
+    seed = large_fold_seed(large)
+    fold = {k: v for k, v in seed["fold"].items() if k != "x0"}
     fold_status = small_study.status_text(fold["status"], fold["precision_kmh"], precision=False)
     msg = (f"large-amplitude branch: fold at {fold['speed_kmh']:.2f} km/h ({fold_status}, amplitude "
            f"{fold['amplitude_mm']:.2f} mm); small branch: Hopf {hopf_kmh:.2f}, fold {common['small_fold_kmh']:.3f}, "
            f"Neimark-Sacker {common['neimark_sacker_kmh']:.1f} km/h")
     return DiagramResult(status="ok", message=msg, large_amplitude_fold_kmh=float(fold["speed_kmh"]),
-                         large_fold=fold, branches=branches, large_start=rec, large_rows=rows, timings=timings,
+                         large_fold=fold, large_fold_seed=seed, branches=branches, large_start=rec, large_rows=rows, timings=timings,
                          elapsed_s=time.perf_counter() - t0, **common)
 

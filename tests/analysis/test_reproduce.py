@@ -139,3 +139,26 @@ def test_quick_time_histories_at_the_papers_speeds_and_one_own_speed(tmp_path, m
                                     "railhunt_above_hopf": module.FALLBACK_HOPF_KMH + 25.0}
     md = (tmp_path / "report.md").read_text()
     assert "Hopf speed (gyro none, Figure 8) + 25 km/h (the --quick set: the full run also at + 110 km/h, 20 s" in md
+
+
+def test_tables45_takes_figure8s_large_fold_as_its_seed(monkeypatch, tmp_path):
+    """Figure 8's diagram and Tables 4-5 trace the same large branch down to the same fold (their settings differ
+    only past the fold): the full run's Tables 4-5 reuse the diagram's seed instead of tracing it again."""
+    from railhunt.analysis.paper import reproduce as rep
+    from railhunt.analysis.paper import tables
+
+    calls = []
+    monkeypatch.setattr(tables, "tables_4_5", lambda *a, **kw: calls.append(kw) or {})
+    ctx = rep._Context(tmp_path, rep.ReproduceOptions(), load_params())
+    seed = {"fold": {"speed_kmh": 265.2, "x0": [0.0] * 52}, "steps": 1600, "branch_steps": 800, "refinement": None}
+    diagram = {"status": "ok", "result": {"large_fold_seed": {"none": seed}}}
+    rep._tables45(ctx, "none", inputs={"figure8.none.diagram": diagram})
+    rep._tables45(ctx, "none", inputs={"figure8.none.diagram": {**diagram, "status": "failed"}})
+    rep._tables45(ctx, "none")
+    assert [c["large_seeds"] for c in calls] == [{"none": seed}, None, None]
+    # the plan: each gyro's Tables 4-5 part reads its Figure 8 diagram part, which is planned before it
+    plan = rep._plan(rep.ReproduceOptions())
+    tags = [p.tag for parts in plan.values() for p in parts]
+    for part in plan["tables45"]:
+        assert part.inputs == (f"figure8.{part.name}.diagram",)
+        assert tags.index(part.inputs[0]) < tags.index(part.tag)
