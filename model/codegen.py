@@ -18,6 +18,12 @@ Three layers, and a store of serialised Functions:
   ``adj1_NAME`` and, on request, ``jac_fwd1_NAME``), so the loaded external can sit in
   an MX graph inside ``casadi.integrator`` (CVODES Newton matrices, adjoint and, with
   ``derivatives="sensitivities"``, forward sensitivities).
+* Every source goes through ``_generate``, which hands CasADi's C to
+  :func:`railhunt.model.spline_c.specialise_bspline_calls`: each 1-D B-spline lookup on a
+  uniform grid (the contact tables and their derivatives) becomes a piecewise-polynomial lookup
+  (one multiplication for the interval, Horner for all outputs) instead of CasADi's generic
+  ``casadi_nd_boor_eval``; ``RAILHUNT_SPLINE_LOOKUP=casadi`` keeps CasADi's, and the mode is
+  part of every cache hash.
 * :func:`save_function_bundle` / :func:`load_function_bundle` keep CasADi Functions
   (``Function.serialize``) with JSON metadata in one file under a caller's content hash,
   checked by the SHA-256 of its bytes before CasADi sees them (warm starts of the vehicle).

@@ -249,8 +249,8 @@ def vehicle_functions(request):
 def test_vehicle_generated_c_has_no_generic_bspline_call(vehicle_functions):
     """Every lookup of the vehicle's f and df/dx is a piecewise polynomial: a CasADi change that breaks
     the pattern of its generated C shows up here instead of as a silently slower f."""
-    model, _, f, J = vehicle_functions
-    for fn in (f, J):
+    model, veh, f, J = vehicle_functions
+    for fn in (f, J, veh.jac_x_p):
         src, _ = _generate([fn], f"{fn.name()}_{model}")
         assert "nd_boor_eval)(" not in src, model
         assert src.count("railhunt_pp_eval_d") >= 4
@@ -258,9 +258,11 @@ def test_vehicle_generated_c_has_no_generic_bspline_call(vehicle_functions):
 
 @needs_cc
 def test_vehicle_compiled_f_and_jacobian_equal_sx(vehicle_functions, tmp_path):
+    """f, its AD Jacobian and the chain-rule Jacobian the fast backend compiles (``Vehicle.jac_x_p``)."""
     model, veh, f, J = vehicle_functions
     cf, _ = _compiled(f, tmp_path, f"veh_f_{model}")
     cj, _ = _compiled(J, tmp_path, f"veh_J_{model}")
+    cjp, _ = _compiled(veh.jac_x_p, tmp_path, f"veh_jac_x_p_{model}")
     rng = np.random.default_rng(5)
     iy = [i for i, s in enumerate(veh.state_names) if s.startswith("y_")]
     for k in range(6):
@@ -273,3 +275,7 @@ def test_vehicle_compiled_f_and_jacobian_equal_sx(vehicle_functions, tmp_path):
         got_J = cj(x, speed)[0].reshape(ref_J.shape, order="F")
         assert np.max(np.abs(got_f - ref_f)) <= 1e-12 * np.max(np.abs(ref_f)), model
         assert np.max(np.abs(got_J - ref_J)) <= 1e-12 * np.max(np.abs(ref_J)), model
+        p = veh.p(speed)
+        ref_Jp = np.asarray(veh.jac_x_p(x, p))
+        got_Jp = cjp(x, p)[0].reshape(ref_Jp.shape, order="F")
+        assert np.max(np.abs(got_Jp - ref_Jp)) <= 1e-12 * np.max(np.abs(ref_Jp)), model
