@@ -506,8 +506,9 @@ def fold_speed(params: Params | None = None, gyro: str = "both", values: Mapping
     -------
     dict
         ``nonlinear_critical_speed_kmh``, ``hopf_speed_kmh``, ``status`` ("ok", "no_fold",
-        "no_hopf", "start_failed", "fold_not_converged"), ``amplitude_mm`` (max |y_w1| at the
-        fold), ``precision_kmh``, ``hopf_frequency_hz``, ``first_lyapunov``, ``elapsed_s``,
+        "no_hopf", "start_failed", "fold_not_converged": the study's), ``fold_status`` (the lowest fold's own
+        location status, e.g. "converged", "limited", "suspect"; "none" without a fold), ``amplitude_mm``
+        (max |y_w1| at the fold), ``precision_kmh``, ``hopf_frequency_hz``, ``first_lyapunov``, ``elapsed_s``,
         ``message``, ``n_points``.
     """
     options = {"vmax_kmh": 1200.0, "stop_after_fold": True, **options}
@@ -518,6 +519,7 @@ def fold_speed(params: Params | None = None, gyro: str = "both", values: Mapping
             "hopf_speed_kmh": r.hopf_speed_kmh, "status": r.status, "message": r.message,
             "amplitude_mm": low["amplitude_mm"] if low else math.nan,
             "precision_kmh": low["precision_kmh"] if low else math.nan,
+            "fold_status": low["status"] if low else "none",
             "fold_frequency_hz": low["frequency_hz"] if low else math.nan,
             "hopf_frequency_hz": r.hopf["frequency_hz"], "first_lyapunov": r.hopf["first_lyapunov"],
             "elapsed_s": r.elapsed_s, "n_points": r.n_points, "gyro": gyro, "values": r.values}

@@ -137,7 +137,8 @@ register_analysis(Analysis(
 register_analysis(Analysis(
     "fold", _fold_speed,
     {"nonlinear_critical_speed_kmh": "nonlinear_critical_speed_kmh", "hopf_speed_kmh": "hopf_speed_kmh",
-     "fold_status": "status"},
+     "fold_status": "fold_status", "precision_kmh": "precision_kmh"},
+    notes=("status",),
     requires="railhunt.analysis.studies.continuation",
     description="nonlinear critical speed (fold of the periodic-orbit branch)"))
 

@@ -21,7 +21,7 @@ from railhunt.analysis.cli import main
 from railhunt.analysis.sweep import (ANALYSES, RESULTS_FILE, Analysis, ParamRange, SweepResumeError, define_sweep,
                                      parse_param_spec, point_key, run_sweep)
 from railhunt.model.errors import InputError
-from railhunt.model.params import load_params
+from railhunt.model.params import load_params, with_params
 
 # Workers are other processes: ship this module's analysis functions by value, since the
 # workers cannot import a test module.
@@ -430,3 +430,16 @@ def test_pool_with_no_workers_is_an_input_error():
 
     with pytest.raises(InputError, match="--workers"):
         TaskPool(n_workers=0)
+
+
+def test_fold_analysis_reports_the_folds_own_status_and_precision():
+    """The ``fold`` sweep's ``fold_status`` column is the location status of the fold it reports (its
+    precision beside it), not the study's overall status, which goes to the point's message."""
+    from railhunt.continuation.events import LOCATED
+
+    analysis = ANALYSES["fold"]
+    out = analysis.fn(with_params(load_params(), {"model": "tables"}), "none")
+    assert set(analysis.columns.values()) <= set(out)
+    assert out["status"] == "ok" and out["fold_status"] in LOCATED
+    assert 0 < out["precision_kmh"] < 0.05
+    assert abs(out["nonlinear_critical_speed_kmh"] - out["hopf_speed_kmh"]) < 1.0  # subcritical: a fold just below
