@@ -116,15 +116,25 @@ def fold_of_cycles_curve(problem: Problem, start: Any, par: str, par2: str,
     def h_par2(u: np.ndarray) -> float:
         return 1e-6 * max(abs(u[ny + 1]), settings.p2_scale * 1e-3)
 
+    # G_par2: a central difference of the residual on a fixed-step flow, a smooth function of par2.  An adaptive
+    # flow (CVODES) is not: its step control puts noise of about rtol / h into that difference (1e-4 at rtol
+    # 1e-10), and the fold row's difference of Jacobians divides it by h once more (the curve's tangents then
+    # jumped by 35 degrees between neighbouring points); there the column comes from the integrator's
+    # sensitivities, at the cost of a second shooting Jacobian
+    adaptive_flow = getattr(getattr(sysm.flow, "settings", None), "method", "rk4") != "rk4"
+
     def full_jacobian(u: np.ndarray) -> tuple[np.ndarray, np.ndarray, Any]:
         """Residual (ny,), [G_y, G_par, G_par2] (ny, ny + 2) and the shooting evaluation at ``u``."""
         pv = params(u)
         ev = sysm.evaluate(u[:ny], pv, phase, par=k1)
-        h = h_par2(u)
-        pp, pm = pv.copy(), pv.copy()
-        pp[k2] += h
-        pm[k2] -= h
-        col = (residual(u[:ny], pp) - residual(u[:ny], pm)) / (2 * h)
+        if adaptive_flow:
+            col = sysm.evaluate(u[:ny], pv, phase, par=k2).jac[:, -1]
+        else:
+            h = h_par2(u)
+            pp, pm = pv.copy(), pv.copy()
+            pp[k2] += h
+            pm[k2] -= h
+            col = (residual(u[:ny], pp) - residual(u[:ny], pm)) / (2 * h)
         return ev.residual, np.hstack([ev.jac, col[:, None]]), ev
 
     _, J0, _ = full_jacobian(np.concatenate([y0, [base[k1], base[k2]]]))

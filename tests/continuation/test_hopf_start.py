@@ -63,7 +63,8 @@ def test_amplitude_in_one_states_units(state, size):
     o = start.orbit
     # x = A cos, Y = 1000 A sin: the named state's maximum is the amplitude asked for
     assert o.x0[P.state_names.index(state)] == pytest.approx(size, rel=1e-9)
-    assert o.p[0] == pytest.approx(0.2**2, abs=1e-9) and start.side == 1
+    # exact up to the flow's accuracy (CVODES, rtol 1e-10, over a period of 2 pi): 1.4e-9 on an AMD EPYC
+    assert o.p[0] == pytest.approx(0.2**2, abs=1e-8) and start.side == 1
     assert o.period == pytest.approx(2 * np.pi, abs=1e-8)
     assert "unreliable" not in start.message  # l1 = -2 predicts the side and size well here
     # the metric and the phase condition in each state's own units (x in 1, Y in 1000): with the
