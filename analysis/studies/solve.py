@@ -32,6 +32,7 @@ built from them.
 """
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import asdict, dataclass, field
 from typing import Any, Callable
@@ -230,7 +231,21 @@ def hopf_speed_at(params: Params, gyro: str, settings: SolveSettings) -> dict[st
     symbolic = CONICAL_SYMBOLIC_NAMES if params.contact.model == "conical" else ()
     setup = vehicle_problem(params, gyro, symbolic=symbolic, saturation=settings.saturation)
     grid = _speed_grid(settings.scan_vmin_kmh, settings.scan_vmax_kmh, step_kmh=settings.scan_step_kmh)
-    return _public(_critical_on(setup, setup.problem.p0.copy(), grid, compute_l1=False))
+    # the same function, parameter vector and grid give the same result: the scalar route asks for the
+    # last iterate's value again at its solution (the report, then the caller's own check)
+    key = (id(setup.problem.rhs), setup.problem.p0.tobytes(), grid.tobytes())
+    hit = _HOPF_SPEEDS.get(key)
+    if hit is None or hit[0] is not setup.problem.rhs:  # the stored reference keeps id() from being reused
+        hit = (setup.problem.rhs, _public(_critical_on(setup, setup.problem.p0.copy(), grid, compute_l1=False)))
+        _HOPF_SPEEDS[key] = hit
+        while len(_HOPF_SPEEDS) > _MAX_HOPF_SPEEDS:
+            _HOPF_SPEEDS.pop(next(iter(_HOPF_SPEEDS)))
+    return copy.deepcopy(hit[1])
+
+
+#: (rhs, result) of :func:`hopf_speed_at` by (id of the rhs, parameter vector, speed grid), oldest first
+_HOPF_SPEEDS: dict[tuple[int, bytes, bytes], tuple[Any, dict[str, Any]]] = {}
+_MAX_HOPF_SPEEDS = 16
 
 
 def with_value(params: Params, s: SolveSettings, value: float) -> Params:
