@@ -122,6 +122,7 @@ def clear_cache() -> None:
     """Forget every cached set-up and contact model (files compiled on disk stay)."""
     _SETUPS.clear()
     _CONTACTS.clear()
+    _BUILT.clear()
 
 
 @dataclass(frozen=True, eq=False)
@@ -317,8 +318,8 @@ def _store_vehicle(vehicle: Any, key: str) -> None:
                         "meta": json.loads(json.dumps(c.meta, default=_json_value))}}
     try:
         funcs = {"rhs_p": vehicle.rhs_p, "outputs": vehicle.outputs, "contact": c.function}
-        if vehicle.jac_x_p is not None:
-            funcs["jac_x_p"] = vehicle.jac_x_p
+        if vehicle.built_jac_x_p is not None:  # stored once built (it is built on first use)
+            funcs["jac_x_p"] = vehicle.built_jac_x_p
         save_function_bundle(_vehicle_cache_path(key), funcs, key, meta)
     except OSError:
         pass
@@ -356,7 +357,7 @@ def _restored_vehicle(params: Params, gyro: str, symbolic: tuple[str, ...], key:
     return Vehicle(rhs=rhs, rhs_p=rhs_p, par_names=par_names, p_nominal=p_nominal, outputs=outputs, params=params,
                    gyro=gyro, roll_rate=roll_rate, saturation=saturation, contact=contact, normal_loads=normal_loads,
                    elements=tuple(suspension_elements({k: params.get(k) for k in symbolic_parameter_names()})),
-                   jac_x_p=funcs.get("jac_x_p"))
+                   built_jac_x_p=funcs.get("jac_x_p"))
 
 
 class _StoredContact:
@@ -400,23 +401,44 @@ class _StoredContact:
                 f"N_ref={self.N_ref:.6g} N, key={self._data['key']})")
 
 
-def _vehicle(params: Params, gyro: str, symbolic: tuple[str, ...], build: dict[str, Any]) -> tuple[Any, str]:
-    """The vehicle from the disk cache, else built (and stored), and its content hash."""
+#: vehicles built in this process by their content hash: their chain-rule Jacobian can still be built
+_BUILT = _LRU(_MAX_CONTACTS)
+
+
+def _vehicle(params: Params, gyro: str, symbolic: tuple[str, ...], build: dict[str, Any],
+             need_jacobian: bool = False) -> tuple[Any, str]:
+    """The vehicle from the disk cache, else built (and stored), and its content hash.
+
+    ``need_jacobian``: with its chain-rule Jacobian ``jac_x_p`` (the "fast" backend).  A build
+    stores the vehicle without it unless it was asked for (it costs about half the build and
+    only the compiled backend uses it); a stored vehicle without it is taken from this process's
+    builds or built again, and stored again with it.
+    """
     from railhunt.model.vehicle import build_vehicle
 
     key = vehicle_cache_key(params, gyro, symbolic, build)
     vehicle = _restored_vehicle(params, gyro, symbolic, key)
+    if vehicle is not None and need_jacobian and vehicle.jac_x_p is None:
+        built = _BUILT.get(key)
+        vehicle = None
+        if built is not None:
+            built.jac_x_p  # noqa: B018 -- built now, then stored with the vehicle
+            _store_vehicle(built, key)
+            vehicle = built if built.params is params else replace(built, params=params)
     if vehicle is None:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", FutureWarning)  # casadi's numpy-mode notice
             vehicle = build_vehicle(params, gyro=gyro, contact=contact_for(params), symbolic=symbolic, **build)
+        if need_jacobian:
+            vehicle.jac_x_p  # noqa: B018 -- built before storing, so that the file has it
         _store_vehicle(vehicle, key)
+        _BUILT.put(key, vehicle)
     return vehicle, key
 
 
 def _build(params: Params, gyro: str, symbolic: tuple[str, ...], backend: str, build: dict[str, str],
            speed_kmh: float) -> VehicleSetup:
-    vehicle, content = _vehicle(params, gyro, symbolic, build)
+    vehicle, content = _vehicle(params, gyro, symbolic, build, need_jacobian=backend == "fast")
     rhs = vehicle.rhs_p
     f_c = J_c = None
     t0 = time.perf_counter()

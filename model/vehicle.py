@@ -133,7 +133,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import casadi as ca
 import numpy as np
@@ -508,7 +508,10 @@ class Vehicle:
         creepages, gyroscopic and total yaw moments per wheelset, in N, N m).
     jac_x_p : casadi.Function ``(x, p) -> d xdot / d x`` (52x52, dense), by the chain rule through the
         table lookups (:func:`_chain_rule_jacobian`); the same values as AD of ``rhs_p``, several
-        times cheaper in compiled code.  None for a vehicle restored without it.
+        times cheaper in compiled code.  Built on first use (``jac_x_p_builder``: 90 ms of the
+        160 ms of a build with the LMA/60E1 tables, and only the compiled "fast" backend uses it);
+        None for a vehicle restored without it.
+    built_jac_x_p : the Function ``jac_x_p`` once built or restored (None before).
     state_names, n_states, params, gyro, roll_rate, saturation, normal_loads, contact.
     """
 
@@ -526,7 +529,16 @@ class Vehicle:
     state_names: tuple[str, ...] = STATE_NAMES
     n_states: int = N_STATES
     elements: tuple = field(default=(), repr=False)
-    jac_x_p: ca.Function | None = field(default=None, repr=False)
+    built_jac_x_p: ca.Function | None = field(default=None, repr=False)
+    jac_x_p_builder: Callable[[], ca.Function] | None = field(default=None, repr=False, compare=False)
+
+    @property
+    def jac_x_p(self) -> ca.Function | None:
+        """The chain-rule ``d xdot / d x`` Function (see the class docstring), built on first use."""
+        if self.built_jac_x_p is None and self.jac_x_p_builder is not None:
+            object.__setattr__(self, "built_jac_x_p", self.jac_x_p_builder())
+            object.__setattr__(self, "jac_x_p_builder", None)  # the build's graphs are no longer needed
+        return self.built_jac_x_p
 
     def index(self, name: str) -> int:
         """Position of state ``name`` in the state vector."""
@@ -661,13 +673,15 @@ def build_vehicle(params: Params | None = None, gyro: str = "both", contact: Any
     # common subexpressions merged (the same operations, so the same values bit for bit): the chain-rule
     # Jacobian 79k instead of 99k SX instructions, 27 instead of 32 us per compiled call (elastic contact)
     xdot = ca.cse(xdot)
-    jac_x = ca.cse(_chain_rule_jacobian(xdot_g, x, p, G, geo, y_of, looked_up, geo_args))
+
+    def jac_x_p_builder() -> ca.Function:
+        jac_x = ca.cse(_chain_rule_jacobian(xdot_g, x, p, G, geo, y_of, looked_up, geo_args))
+        return ca.Function("railhunt_rhs_p_jac", [x, p], [jac_x], ["x", "p"], ["dxdot_dx"])
 
     par_names = ("speed",) + symbolic
     p_nominal = np.array([0.0] + [float(params.get(n)) for n in symbolic])
     rhs_p = ca.Function("railhunt_rhs_p", [x, p], [xdot], ["x", "p"], ["xdot"])
     outputs = ca.Function("railhunt_outputs", [x, p], out_values, ["x", "p"], out_names)
-    jac_x_p = ca.Function("railhunt_rhs_p_jac", [x, p], [jac_x], ["x", "p"], ["dxdot_dx"])
     xs = ca.SX.sym("x", N_STATES)
     vs = ca.SX.sym("speed_ms")
     rhs = ca.Function("railhunt_rhs", [xs, vs], [rhs_p(xs, ca.vertcat(vs, *p_nominal[1:]))],
@@ -675,7 +689,8 @@ def build_vehicle(params: Params | None = None, gyro: str = "both", contact: Any
     return Vehicle(rhs=rhs, rhs_p=rhs_p, par_names=par_names, p_nominal=p_nominal, outputs=outputs,
                    params=params, gyro=gyro, roll_rate=roll_rate, saturation=saturation, contact=contact,
                    normal_loads=normal_loads,
-                   elements=tuple(suspension_elements({k: params.get(k) for k in allowed})), jac_x_p=jac_x_p)
+                   elements=tuple(suspension_elements({k: params.get(k) for k in allowed})),
+                   jac_x_p_builder=jac_x_p_builder)
 
 
 def _chain_rule_jacobian(xdot_g, x, p, G: Mapping[str, Any], geo: ca.Function, y_of: Mapping[str, Any],
