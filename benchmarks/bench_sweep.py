@@ -19,7 +19,12 @@ warm point spent building its vehicle (a new k_px is a new vehicle: per point, p
 after it, the workers' CPU seconds per point with 2 workers over 1 (above 1: contention
 between the workers; about 1 with a CPU share below 1: other jobs on the cores).
 
-    python benchmarks/bench_sweep.py [--points 8] [--repeat 2]
+The grid has 24 points by default (before: 8): with n points on 2 workers the last round leaves one worker
+idle for up to one point, about 1/n of the run (12 % at 8 points, 4 % at 24), which is the sweep's length,
+not its scaling; 24 points (about 8 s per warm run on 1 worker) is still a short sweep.  The parent's CPU
+seconds per point (client, scheduler and nannies, which share the two cores with the workers) are printed too.
+
+    python benchmarks/bench_sweep.py [--points 24] [--repeat 2]
 """
 from __future__ import annotations
 
@@ -96,8 +101,9 @@ def cold(n_workers: int, n_points: int, folder: Path) -> float:
     return time.perf_counter() - t0
 
 
-def warm(client, n_workers: int, n_points: int, folder: Path, tag: int) -> tuple[float, float, float, float]:
-    """(wall s, mean s per point, CPU share, workers' CPU s per point) of the sweep on warmed workers.
+def warm(client, n_workers: int, n_points: int, folder: Path, tag: int) -> tuple[float, float, float, float, float]:
+    """(wall s, mean s per point, CPU share, workers' CPU s per point, this process's CPU s per point) of the
+    sweep on warmed workers.
 
     The CPU share is the workers' CPU seconds over ``n_workers x wall``: 1.0 means each
     worker had a core to itself; less means the machine was busy with something else.
@@ -108,17 +114,20 @@ def warm(client, n_workers: int, n_points: int, folder: Path, tag: int) -> tuple
     # vehicle per parameter set, and a repeated grid would time cache hits
     definition = define_sweep("linear", [f"k_px={1.096e7 + tag}:{1.644e7 + tag}:{n_points}"], ["none"])
     cpu0 = sum(client.run(_cpu_s).values())
+    parent0 = time.process_time()
     t0 = time.perf_counter()
     res = run_sweep(definition, folder / f"warm{n_workers}{tag}.jsonl", client=client, progress_bar=False)
     wall = time.perf_counter() - t0
+    parent = time.process_time() - parent0
     cpu = sum(client.run(_cpu_s).values()) - cpu0
     assert res.n_failed == 0, res.records
-    return wall, sum(r["elapsed_s"] for r in res.records) / n_points, cpu / (n_workers * wall), cpu / n_points
+    return (wall, sum(r["elapsed_s"] for r in res.records) / n_points, cpu / (n_workers * wall), cpu / n_points,
+            parent / n_points)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--points", type=int, default=8, help="k_px values in the grid (default 8)")
+    ap.add_argument("--points", type=int, default=24, help="k_px values in the grid (default 24)")
     ap.add_argument("--repeat", type=int, default=2, help="warm runs per cluster size, alternating (default 2)")
     args = ap.parse_args()
     load0 = os.getloadavg()[0]  # other jobs on the machine skew the ratio: say so
@@ -140,11 +149,12 @@ def main() -> None:
             # alternate 1, 2, 2, 1, ... so a change in the machine's other load hits both alike
             order = [n for i in range(args.repeat) for n in ((1, 2) if i % 2 == 0 else (2, 1))]
             for i, n in enumerate(order):
-                wall, per_point, share, cpu_point = warm(clients[n], n, args.points, folder, i + 1)
+                wall, per_point, share, cpu_point, parent_point = warm(clients[n], n, args.points, folder, i + 1)
                 ppm[n].append(60.0 * args.points / wall)
                 rows[n].setdefault("point_s", []).append(per_point)
                 rows[n].setdefault("share", []).append(share)
                 rows[n].setdefault("cpu_point", []).append(cpu_point)
+                rows[n].setdefault("parent_point", []).append(parent_point)
         finally:
             for pool in pools.values():
                 pool.close()
@@ -163,6 +173,8 @@ def main() -> None:
               f"  {statistics.mean(r['cpu_point']):11.2f}")
     # CPU seconds per point that grow with the workers would mean contention (memory, caches, locks); equal ones
     # with a lower CPU share mean the second core was partly taken by other jobs
+    print("this process (client, scheduler, nannies), CPU s per point: "
+          + ", ".join(f"{n} worker{'s' * (n > 1)} {statistics.mean(rows[n]['parent_point']) * 1e3:.1f} ms" for n in (1, 2)))
     print(f"CPU per point, 2 workers / 1 worker: "
           f"{statistics.mean(rows[2]['cpu_point']) / statistics.mean(rows[1]['cpu_point']):.2f}")
     print(f"scaling 2 workers / 1 worker: warm {statistics.mean(ppm[2]) / statistics.mean(ppm[1]):.2f}x "
