@@ -10,7 +10,8 @@ Three layers, and a store of serialised Functions:
 * :func:`compiled` code-generates each function into a source of its own, compiles them at
   the same time (one compiler per CPU, :func:`compile_parallel`) into one library and loads
   the functions with ``casadi.external``, cached on disk by a hash of the caller's key, the
-  CasADi version, the compiler, and every source with its flags.  Each library is renamed into place
+  CasADi version, the compiler, and every source with its flags (:func:`default_flags`: ``-O2
+  -march=native`` on x86-64 Linux, and then this CPU, :func:`cpu_fingerprint`).  Each library is renamed into place
   complete and carries the SHA-256 of its bytes beside it (``NAME.so.sha256``); a library
   whose bytes do not match (truncated by a full disk or a killed copy: loading it would
   crash the process with SIGBUS) is rebuilt, never loaded.  The rhs is generated together with the
@@ -66,6 +67,7 @@ __all__ = [
     "CExport", "CompileError", "Compiled", "export_c", "compile_shared", "compile_command",
     "compiled", "default_cache_dir", "synthetic_rhs", "CFunction", "DERIVATIVE_LEVELS", "library_verified",
     "hash_path_of", "compile_parallel", "save_function_bundle", "load_function_bundle", "BUNDLE_FORMAT",
+    "default_flags", "cpu_fingerprint",
 ]
 
 _C_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
@@ -388,6 +390,51 @@ def _renamed(fn: ca.Function, name: str) -> ca.Function:
 
 
 # ---------------------------------------------------------------------------------- compile
+def default_flags(cc: str = "cc") -> tuple[str, ...]:
+    """Optimisation flags of :func:`compiled` when the caller gives none: ``-O2``, plus ``-march=native`` for
+    GCC or Clang on x86-64 Linux.
+
+    ``-march=native`` lets the compiler use this CPU's vector and FMA instructions.  Measured on the vehicle
+    (gyro both, rigid tables, AMD EPYC): df/dx 13.5 -> 11.4 us per call, f 1.75 -> 1.62 us, the build time
+    unchanged (6.8 s).  The library then runs only on CPUs with those instructions, so
+    :func:`compiled` puts this CPU (:func:`cpu_fingerprint`) into the cache hash of such a library.  FMA
+    rounds a*b+c once instead of twice: the compiled f differs from the SX evaluation in the last bits, as
+    before at ~1e-14.  :func:`compile_shared` and :func:`export_c`'s sources stay portable (``-O2``).
+    """
+    import platform
+
+    name = Path(cc).name
+    gnu_like = name in ("cc", "gcc", "clang") or name.startswith(("gcc-", "clang-"))
+    if gnu_like and platform.system() == "Linux" and platform.machine() in ("x86_64", "AMD64"):
+        return ("-O2", "-march=native")
+    return ("-O2",)
+
+
+_CPU_FINGERPRINT: str | None = None
+
+
+def cpu_fingerprint() -> str:
+    """A short hash of this CPU's model and instruction-set flags (``/proc/cpuinfo``; else ``platform``)."""
+    global _CPU_FINGERPRINT
+    if _CPU_FINGERPRINT is None:
+        import platform
+
+        try:
+            lines = Path("/proc/cpuinfo").read_text(errors="replace").splitlines()
+            wanted = [ln for ln in lines if ln.split(":")[0].strip() in ("vendor_id", "model name", "flags",
+                                                                          "Features", "CPU part")]
+            text = "\n".join(dict.fromkeys(wanted))  # one of each: every core lists the same
+        except OSError:
+            text = ""
+        text = text or f"{platform.machine()}|{platform.processor()}"
+        _CPU_FINGERPRINT = hashlib.sha256(text.encode()).hexdigest()[:16]
+    return _CPU_FINGERPRINT
+
+
+def _native(flags: Sequence[str]) -> bool:
+    return any(f.startswith(("-march=native", "-mcpu=native", "-mtune=native")) for f in flags)
+
+
 def compile_command(c_file: str | os.PathLike, out_so: str | os.PathLike, cc: str = "cc",
                     flags: Sequence[str] = ("-O2",)) -> list[str]:
     """The compiler command line :func:`compile_shared` runs (argv list)."""
@@ -541,7 +588,7 @@ def default_cache_dir() -> Path:
 
 def compiled(function_or_functions: ca.Function | Mapping[str, ca.Function], key: str,
              cache_dir: str | os.PathLike | None = None, name: str = "railhunt_rhs",
-             derivatives: str = "first", cc: str = "cc", flags: Sequence[str] = ("-O2",),
+             derivatives: str = "first", cc: str = "cc", flags: Sequence[str] | None = None,
              jacobian: bool = True, role_flags: Mapping[str, Sequence[str]] | None = None,
              jobs: int | None = None, source_hash: bool = True) -> Compiled:
     """Compiled C versions of the rhs (with derivatives) and its Jacobian, cached on disk.
@@ -571,7 +618,8 @@ def compiled(function_or_functions: ca.Function | Mapping[str, ca.Function], key
         roughly 0.3 min for "first" and several minutes for "sensitivities").
         With too low a level CasADi raises "Derivatives cannot be calculated for ...".
     cc, flags
-        Compiler and the optimisation flags of every function without its own in ``role_flags``.
+        Compiler and the optimisation flags of every function without its own in ``role_flags``
+        (default :func:`default_flags`; flags with ``native`` also hash :func:`cpu_fingerprint`).
     jacobian : bool
         Also compile the dense Jacobian ``name_jac`` (role ``"jacobian"``).  A caller that only
         integrates the loaded rhs (CasADi finds ``jac_name`` among the derivatives) passes False
@@ -603,6 +651,7 @@ def compiled(function_or_functions: ca.Function | Mapping[str, ca.Function], key
     given = _normalise(function_or_functions)
     if derivatives not in DERIVATIVE_LEVELS:
         raise ValueError(f"derivatives must be one of {DERIVATIVE_LEVELS}, got {derivatives!r}")
+    flags = tuple(default_flags(cc) if flags is None else flags)
     own = dict(role_flags or {})
     extra_roles = [r for r in given if r not in ("rhs", "jacobian")]
     # (part, flags) in generation order; the parts are the C names of the derivative functions
@@ -619,6 +668,8 @@ def compiled(function_or_functions: ca.Function | Mapping[str, ca.Function], key
     for part, part_flags in parts:
         source_digest = hashlib.sha256(sources[part].encode()).hexdigest() if sources else ""
         h.update(f"{part}|{' '.join(part_flags)}|{source_digest}".encode() + b"\0")
+    if any(_native(part_flags) for _, part_flags in parts):  # built for this CPU only
+        h.update(f"cpu|{cpu_fingerprint()}".encode() + b"\0")
     digest = h.hexdigest()[:20]
     stem = f"{name}_{digest}"
     so_path = cache / f"{stem}.so"

@@ -304,6 +304,28 @@ def test_split_sources_flags_per_function_and_only_what_is_needed(toy, tmp_path)
 
 
 @needs_cc
+def test_a_library_built_for_this_cpu_is_not_reused_on_another(toy, tmp_path, monkeypatch):
+    import platform
+
+    from railhunt.model import codegen
+
+    native = compiled(toy, "native", cache_dir=tmp_path, flags=("-O2", "-march=native"))
+    portable = compiled(toy, "native", cache_dir=tmp_path, flags=("-O2",))
+    assert native.digest != portable.digest
+    x = _states(8, 1, seed=7)[0]
+    _assert_rel(np.asarray(native["jacobian"](x, SPEED)), np.asarray(portable["jacobian"](x, SPEED)), 1e-12)
+    _assert_rel(np.asarray(native["rhs"](x, SPEED)).ravel(), np.asarray(toy(x, SPEED)).ravel(), 1e-12)
+    monkeypatch.setattr(codegen, "_CPU_FINGERPRINT", "another-cpu")
+    elsewhere = compiled(toy, "native", cache_dir=tmp_path, flags=("-O2", "-march=native"))
+    assert elsewhere.built and elsewhere.digest != native.digest
+    # the portable library does not depend on the CPU
+    assert not compiled(toy, "native", cache_dir=tmp_path, flags=("-O2",)).built
+    on_x86_linux = platform.system() == "Linux" and platform.machine() in ("x86_64", "AMD64")
+    assert ("-march=native" in codegen.default_flags("cc")) == on_x86_linux
+    assert codegen.default_flags("tcc") == ("-O2",)
+
+
+@needs_cc
 def test_parallel_compile_error_names_the_failing_source(tmp_path):
     from railhunt.model.codegen import compile_parallel
 
