@@ -147,10 +147,9 @@ def _jacobians_at_x0(problem: Problem) -> tuple[Any, _JacobianChunks]:
     """CasADi Function ``p -> df/dx(x0, p)`` (dense) with the reference state substituted as constants,
     and its chunked evaluation.
 
-    CasADi folds the constant parts at construction and :func:`_jacobian_function_at_x0`
-    merges common subexpressions, leaving 6502 instead of 38203 SX instructions for the
-    vehicle; the values are those of ``problem.jac_x(problem.x0, p)`` bit for bit (the same
-    operations on the same numbers).
+    CasADi folds the constant parts at construction, leaving 24213 instead of 38203 SX
+    instructions for the vehicle; the values are those of ``problem.jac_x(problem.x0, p)`` bit
+    for bit (the same operations on the same numbers).
     """
     key = (id(problem.rhs), problem.x0.tobytes())
     hit = _JACOBIANS_AT_X0.get(key)
@@ -166,14 +165,16 @@ _JAC_X0_FORMAT = "jac-x0-1"
 
 
 def _jacobian_function_at_x0(problem: Problem) -> Any:
-    """The Function of :func:`_jacobians_at_x0`: built, common subexpressions eliminated, and kept on disk.
+    """The Function of :func:`_jacobians_at_x0`: built and kept on disk.
 
     Substituting the reference state leaves the AD graph of ``df/dx`` with many identical
     pieces (the contact tables' derivative calls with the same constant arguments and zero
-    seeds, 136 calls of the tables' MX functions for the vehicle); ``casadi.cse`` merges them,
-    6502 instead of 24213 SX instructions and 6 instead of 136 calls, the same numbers bit for bit
-    (identical expressions give identical values), about 4x faster.  The elimination costs about
-    0.35 s for the vehicle, so the Function is stored in the disk cache
+    seeds, 136 calls of the tables' MX functions for the vehicle).  ``casadi.cse`` would merge
+    them (6502 instead of 24213 SX instructions, the same numbers bit for bit), but it does not
+    pay: it costs about 80 ms per vehicle and saves about 60 us per evaluation, while a scan
+    evaluates ``df/dx`` tens of times (measured: a sweep's linear point at a new k_px 0.43 s with
+    it, 0.29 s without; the warm linear analysis 0.026 s with, 0.030 s without).  The Function
+    is stored in the disk cache
     (``railhunt.model.codegen.default_cache_dir()``, ``railhunt_jac_x0_<hash>.casadi``) under the
     SHA-256 of the serialised right-hand side (the contact tables' data included), the reference
     state, the CasADi version and ``_JAC_X0_FORMAT``; a new process loads it in about 10 ms.
@@ -200,7 +201,7 @@ def _jacobian_function_at_x0(problem: Problem) -> Any:
         stored = load_function_bundle(path, key)
         if stored is not None and "jac_x_at_x0" in stored[0]:
             return stored[0]["jac_x_at_x0"]
-    jac = ca.cse(ca.densify(ca.substitute(problem.jac_x_function(x, p), x, ca.DM(problem.x0))))
+    jac = ca.densify(ca.substitute(problem.jac_x_function(x, p), x, ca.DM(problem.x0)))
     fun = ca.Function("jac_x_at_x0", [p], [jac])
     if path is not None:
         try:
