@@ -67,7 +67,7 @@ __all__ = [
     "CExport", "CompileError", "Compiled", "export_c", "compile_shared", "compile_command",
     "compiled", "default_cache_dir", "synthetic_rhs", "CFunction", "DERIVATIVE_LEVELS", "library_verified",
     "hash_path_of", "compile_parallel", "save_function_bundle", "load_function_bundle", "BUNDLE_FORMAT",
-    "default_flags", "cpu_fingerprint",
+    "default_flags", "cpu_fingerprint", "bundle_cache_limit", "trim_bundles", "BUNDLE_CACHE_MAX_MB",
 ]
 
 _C_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
@@ -730,9 +730,11 @@ def save_function_bundle(path: str | os.PathLike, functions: Mapping[str, ca.Fun
         refuses a file stored under another key (e.g. copied over from another vehicle)
     meta : JSON-serialisable data stored beside the functions
 
-    Returns the path.
+    Returns the path.  Afterwards the folder's stored Functions are trimmed to
+    :func:`bundle_cache_limit` (:func:`trim_bundles`).
     """
     path = Path(path)
+    limit = bundle_cache_limit()
     blobs = [(role, fn.serialize().encode("ascii")) for role, fn in functions.items()]
     payload = b"".join(blob for _, blob in blobs)
     header = {"format": BUNDLE_FORMAT, "key": key, "casadi": ca.__version__, "meta": dict(meta or {}),
@@ -749,7 +751,60 @@ def save_function_bundle(path: str | os.PathLike, functions: Mapping[str, ca.Fun
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+    if limit is not None:
+        trim_bundles(path.parent, limit, keep=path)
     return path
+
+
+#: MB, default largest total size of the stored Functions (``*.casadi``) in one cache folder
+BUNDLE_CACHE_MAX_MB = 2048.0
+
+
+def bundle_cache_limit() -> int | None:
+    """Bytes the stored Functions of a cache folder may take (``$RAILHUNT_CACHE_MAX_MB``, default
+    :data:`BUNDLE_CACHE_MAX_MB`); None for no limit (the variable 0 or less)."""
+    from railhunt.model.errors import InputError
+
+    text = os.environ.get("RAILHUNT_CACHE_MAX_MB", "").strip()
+    try:
+        mb = float(text) if text else BUNDLE_CACHE_MAX_MB
+    except ValueError:
+        raise InputError("RAILHUNT_CACHE_MAX_MB", text, "expected a size in MB (0 or less: no limit)") from None
+    return int(mb * 2**20) if mb > 0 else None
+
+
+def trim_bundles(folder: str | os.PathLike, limit_bytes: int, keep: str | os.PathLike | None = None) -> list[Path]:
+    """Delete the least recently used stored Functions (``*.casadi``) of ``folder`` while they take more than
+    ``limit_bytes``, down to 80 % of it; never ``keep``.  Returns the deleted paths.
+
+    "Used" is the file's modification time, which :func:`load_function_bundle` renews on every load.  Each
+    vehicle (one per parameter set, 5-12 MB) and each Jacobian at its reference state is one file, so a sweep
+    over many parameter values would otherwise fill the disk; a deleted one is only built again when needed.
+    Only these files go: a compiled library (``.so``) may be mapped by a running process and costs a compile.
+    """
+    entries = []
+    with os.scandir(folder) as it:
+        for entry in it:
+            if entry.name.endswith(".casadi") and entry.is_file(follow_symlinks=False):
+                try:
+                    st = entry.stat(follow_symlinks=False)
+                except FileNotFoundError:   # deleted meanwhile by another process
+                    continue
+                entries.append((st.st_mtime, st.st_size, Path(entry.path)))
+    total = sum(size for _, size, _ in entries)
+    if total <= limit_bytes:
+        return []
+    keep_path = Path(keep).resolve() if keep is not None else None
+    deleted = []
+    for _, size, path in sorted(entries, key=lambda e: e[0]):
+        if total <= 0.8 * limit_bytes:
+            break
+        if keep_path is not None and path.resolve() == keep_path:
+            continue
+        path.unlink(missing_ok=True)
+        deleted.append(path)
+        total -= size
+    return deleted
 
 
 def load_function_bundle(path: str | os.PathLike, key: str) -> tuple[dict[str, ca.Function], dict] | None:
@@ -775,6 +830,10 @@ def load_function_bundle(path: str | os.PathLike, key: str) -> tuple[dict[str, c
             offset += size
         if offset != len(payload):
             return None
+        try:
+            os.utime(path)  # used now: trim_bundles deletes the least recently used first
+        except OSError:     # a read-only cache
+            pass
         return functions, header["meta"]
     except (OSError, ValueError, KeyError, TypeError, RuntimeError, UnicodeDecodeError):
         return None

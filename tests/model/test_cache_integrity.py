@@ -117,3 +117,36 @@ def test_damaged_function_bundle_is_refused(tmp_path, damage):
     else:
         path.unlink()
     assert load_function_bundle(path, key) is None
+
+
+def test_stored_functions_are_trimmed_least_recently_used_first(tmp_path, monkeypatch):
+    """A sweep stores one vehicle per parameter set (5-12 MB each): past RAILHUNT_CACHE_MAX_MB the least
+    recently stored or loaded ones go, down to 80 % of the limit, never the one just written; compiled
+    libraries and other files stay."""
+    import os
+
+    from railhunt.model.codegen import load_function_bundle, save_function_bundle
+    from railhunt.model.errors import InputError
+
+    f = synthetic_rhs(4, 11)
+    size = len(save_function_bundle(tmp_path / "probe.casadi", {"rhs": f}, "k").read_bytes())
+    (tmp_path / "probe.casadi").unlink()
+    (tmp_path / "library.so").write_bytes(b"x" * (10 * size))   # not a stored Function: never trimmed
+    monkeypatch.setenv("RAILHUNT_CACHE_MAX_MB", str(4.5 * size / 2**20))   # room for four
+    paths = []
+    for i in range(4):
+        paths.append(save_function_bundle(tmp_path / f"v{i}.casadi", {"rhs": f}, f"k{i}"))
+        os.utime(paths[-1], (1000.0 + i, 1000.0 + i))   # stored in this order
+    assert load_function_bundle(paths[0], "k0") is not None   # v0 used again: now the most recent
+    paths.append(save_function_bundle(tmp_path / "v4.casadi", {"rhs": f}, "k4"))
+    left = sorted(p.name for p in tmp_path.glob("*.casadi"))
+    # five would exceed the limit: the oldest go until at most 80 % of it (3.6 files) is used
+    assert left == ["v0.casadi", "v3.casadi", "v4.casadi"]
+    assert (tmp_path / "library.so").exists()
+    monkeypatch.setenv("RAILHUNT_CACHE_MAX_MB", "0")    # no limit
+    for i in range(5, 8):
+        save_function_bundle(tmp_path / f"v{i}.casadi", {"rhs": f}, f"k{i}")
+    assert len(list(tmp_path.glob("*.casadi"))) == 6
+    monkeypatch.setenv("RAILHUNT_CACHE_MAX_MB", "lots")
+    with pytest.raises(InputError, match="RAILHUNT_CACHE_MAX_MB: lots: expected a size in MB"):
+        save_function_bundle(tmp_path / "v9.casadi", {"rhs": f}, "k9")
