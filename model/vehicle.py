@@ -953,6 +953,21 @@ def _derailment_outputs(points, cols, per_side, N_wheel, mu) -> dict[str, Any]:
     return out
 
 
+#: the slaved derivatives: output -> (geometry key, order of the derivative in y)
+_SLAVED = {"dz_dy": ("z_w", 1), "dphi_dy_ad": ("phi_w", 1), "d2z_dy2": ("z_w", 2), "d2phi_dy2": ("phi_w", 2)}
+
+
+def _slaved_expressions(ysym, g_sym) -> dict[str, Any]:
+    """AD expressions of the slaved derivatives (:data:`_SLAVED`) of the geometry ``g_sym`` in ``ysym``."""
+    exprs = {}
+    for out, (key, order) in _SLAVED.items():
+        e = ca.SX(g_sym[key])
+        for _ in range(order):
+            e = ca.jacobian(e, ysym)
+        exprs[out] = e
+    return exprs
+
+
 def _affine_slaved_derivatives(ysym, parameters, g_sym) -> ca.Function:
     """The slaved derivatives of :func:`_slaved_derivatives` for a geometry affine in y with symbolic
     coefficients (the conical contact with symbolic parameters): ``(y, p) -> dz_dy, dphi_dy_ad,
@@ -962,12 +977,8 @@ def _affine_slaved_derivatives(ysym, parameters, g_sym) -> ca.Function:
     the numeric conical contact), uses the sampled value; the expression evaluated at the
     parameters' values is that value (the same operations on the same numbers).
     """
-    names = {"dz_dy": ("z_w", 1), "dphi_dy_ad": ("phi_w", 1), "d2z_dy2": ("z_w", 2), "d2phi_dy2": ("phi_w", 2)}
-    exprs = {}
-    for out, (key, order) in names.items():
-        e = ca.SX(g_sym[key])
-        for _ in range(order):
-            e = ca.jacobian(e, ysym)
+    exprs = _slaved_expressions(ysym, g_sym)
+    for out, e in exprs.items():
         if ca.depends_on(e, ysym):
             raise ValueError(f"{out} of a contact with symbolic parameters depends on y (an affine geometry is needed)")
         exprs[out] = e + 0 * ysym
@@ -987,13 +998,7 @@ def _slaved_derivatives(contact, ysym, g_sym, curvature_smoothing: float = 0.0) 
     terms m_w Z'' y_w'^2 and I_wx Phi'' y_w'^2 of the normal-load equations (docs/model.md,
     "Slaved curvature terms").
     """
-    names = {"dz_dy": ("z_w", 1), "dphi_dy_ad": ("phi_w", 1), "d2z_dy2": ("z_w", 2), "d2phi_dy2": ("phi_w", 2)}
-    exprs = {}
-    for out, (key, order) in names.items():
-        e = ca.SX(g_sym[key])
-        for _ in range(order):
-            e = ca.jacobian(e, ysym)
-        exprs[out] = e
+    exprs = _slaved_expressions(ysym, g_sym)
     if ca.Function("probe", [ysym], list(exprs.values())).has_free():
         raise ValueError("contact geometry depends on symbols other than y")
     table = getattr(contact, "table", None)

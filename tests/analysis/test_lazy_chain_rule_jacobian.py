@@ -17,14 +17,6 @@ from railhunt.model.vehicle import build_vehicle
 BUILD = {"roll_rate": "exact", "saturation": "she"}
 
 
-@pytest.fixture
-def private_cache(tmp_path, monkeypatch):
-    monkeypatch.setenv("RAILHUNT_CACHE", str(tmp_path))
-    vp.clear_cache()
-    yield tmp_path / "compiled"
-    vp.clear_cache()
-
-
 def _stored_has_jacobian(params, gyro):
     key = vp.vehicle_cache_key(params, gyro, (), BUILD)
     funcs, _meta = load_function_bundle(vp._vehicle_cache_path(key), key)

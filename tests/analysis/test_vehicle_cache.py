@@ -17,14 +17,6 @@ from railhunt.model.codegen import load_function_bundle
 from railhunt.model.params import load_params, with_params
 
 
-@pytest.fixture
-def private_cache(tmp_path, monkeypatch):
-    monkeypatch.setenv("RAILHUNT_CACHE", str(tmp_path))
-    vp.clear_cache()
-    yield tmp_path / "compiled"
-    vp.clear_cache()
-
-
 def _stored_files(folder):
     return sorted(folder.glob("railhunt_vehicle_*.casadi"))
 
