@@ -7,7 +7,6 @@ the stored file then has it, so that the next process restores it.
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from railhunt.analysis import vehicle_problem as vp
 from railhunt.model.codegen import load_function_bundle

@@ -9,7 +9,6 @@ from __future__ import annotations
 import shutil
 
 import numpy as np
-import pytest
 
 import railhunt.model as model_package
 from railhunt.analysis import vehicle_problem as vp
