@@ -33,7 +33,10 @@ def fmt(value: Any, digits: int = 1) -> str:
 
 @dataclass
 class Report:
-    """An ordered list of blocks; ``root`` is the folder figures are relative to."""
+    """An ordered list of blocks; ``root`` is the folder the Markdown links its figures from.
+
+    A figure's path is a path as the caller has it (absolute, or relative to the working directory).
+    """
 
     title: str
     root: Path
@@ -99,8 +102,7 @@ class Report:
                 body = "".join("<tr>" + "".join(f"<td>{esc(c)}</td>" for c in r) + "</tr>" for r in b[2])
                 out.append(f"<table><tr>{head}</tr>{body}</table>")
             elif kind == "img":
-                path = b[1] if b[1].is_absolute() else self.root / b[1]
-                data = base64.b64encode(path.read_bytes()).decode("ascii")
+                data = base64.b64encode(b[1].read_bytes()).decode("ascii")
                 out.append(f"<figure><img src='data:image/png;base64,{data}' alt='{esc(b[2])}'>"
                            f"<figcaption>{esc(b[2])}</figcaption></figure>")
         out.append("</body></html>")

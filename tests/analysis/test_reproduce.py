@@ -3,6 +3,7 @@ the same numbers from one worker (in process) and from two (a local dask cluster
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -100,6 +101,20 @@ def test_cli_json_is_one_object_and_files_stay_under_out(tmp_path, capsys, monke
     result = json.loads(capsys.readouterr().out)
     assert set(result["sections"]) == {"linear"} and result["workers"] == 1
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+
+
+def test_a_relative_out_folder_gives_the_html_report_with_its_figures(tmp_path, capsys, monkeypatch):
+    """``--out results`` as the README writes it: the HTML embeds the figures the Markdown links."""
+    import base64
+
+    monkeypatch.chdir(tmp_path)
+    assert main(["reproduce", "--out", "results", "--quick", "--json", "--workers", "1", "--sections", "contact"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["status"] == "ok" and result["html"] == str(Path("results") / "report.html")
+    html = (tmp_path / "results" / "report.html").read_text()
+    figure = (tmp_path / "results" / "figures" / "contact_delta_r.png").read_bytes()
+    assert base64.b64encode(figure).decode("ascii") in html
+    assert "](figures/contact_delta_r.png)" in (tmp_path / "results" / "report.md").read_text()
 
 
 def test_zero_workers_is_exit_2(tmp_path, capsys):
