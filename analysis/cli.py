@@ -139,9 +139,9 @@ def main(argv: list[str] | None = None) -> int:
             raise
         print(f"railhunt {args.command}: {_interrupted_line(args)}", file=sys.stderr)
         return 130
-    except OSError as err:  # an output file that cannot be written (full disk, permissions)
+    except OSError as err:  # a file that cannot be written or read back (full disk, permissions, removed)
         where = err.filename or (f"the results under --out {args.out}" if getattr(args, "out", None) else "a file")
-        print(f"railhunt {args.command}: error: cannot write {where}: {err.strerror or err}", file=sys.stderr)
+        print(f"railhunt {args.command}: error: {where}: {err.strerror or err}", file=sys.stderr)
         return 1
     text = dump_json(result) if getattr(args, "json", False) else args.summary(result)
     try:
