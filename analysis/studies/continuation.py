@@ -320,6 +320,9 @@ def _trace_branch(setup: VehicleSetup, hopf: Any, o: ContinuationStudySettings,
         bar.close()
     t_trace = time.perf_counter() - ts
     msg = state.get("why", branch.message)
+    if "why" not in state and branch.status == "p_bound" and len(branch):  # the core speaks m/s; this module km/h
+        msg = (f"the next step left the speeds [{o.speed_min_kmh:g}, {o.vmax_kmh:g}] km/h (last point at "
+               f"{ms_to_kmh(float(branch.p[-1])):.1f} km/h)")
     return {"status": "traced", "branch": branch, "rows": rows, "message": msg, "t_start": t_start,
             "t_trace": t_trace, "start": start, "flow": flow}
 

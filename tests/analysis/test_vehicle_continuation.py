@@ -126,6 +126,10 @@ def test_short_branch_files_and_invariants(tmp_path, fv):
     assert rows[-1]["stable"] == "true"
     assert (tmp_path / "bifurcation_continuation.png").stat().st_size > 1000
     assert r["hopf"]["frequency_hz"] == pytest.approx(1.54, abs=0.05)
+    # the end of the branch in km/h, as everything at the interface (the core's bound is in m/s)
+    assert r["branch_end"]["status"] == "p_bound"
+    assert r["branch_end"]["message"].startswith("the next step left the speeds [20, 330] km/h (last point at ")
+    assert float(r["branch_end"]["message"].split("at ")[-1].split(" km/h")[0]) == pytest.approx(v.max(), abs=0.05)
 
 
 def test_interrupt_keeps_finished_points(tmp_path, fv, monkeypatch):
