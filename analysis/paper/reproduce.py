@@ -712,6 +712,17 @@ def _headline(done: dict[str, dict]) -> dict[str, Any]:
     }
 
 
+def _cell_text(message: str, limit: int = 160) -> str:
+    """A message short enough for a table cell: without its parenthetical explanations and, if still longer than
+    ``limit`` characters, cut at a word with an ellipsis (the JSON keeps the whole message)."""
+    import re
+
+    text = re.sub(r"\s*\([^()]*\)", "", message).strip()
+    if len(text) <= limit:
+        return text
+    return text[:limit].rsplit(" ", 1)[0].rstrip(",;:") + " ..."
+
+
 def _get(d: Any, *keys, default=None):
     for k in keys:
         if not isinstance(d, dict) or k not in d:
@@ -959,7 +970,7 @@ def _report_simulations(rep, out, sec, options: ReproduceOptions):
         for suffix in ("", "_large_disturbance"):
             for g, s in res.get(tag + suffix, {}).items():
                 rows.append([f"{v:.0f}", g, s.get("y0_mm"), s.get("state"), s.get("amplitude_mm"), s.get("frequency_hz"),
-                             s.get("status"), (s.get("message") or "")[:100]])
+                             s.get("status"), _cell_text(s.get("message") or "")])
     rep.table(["speed (km/h)", "gyro", "y0 (mm)", "state", "max |y_w1| (mm)", "frequency (Hz)", "run", "message"], rows,
               digits=2)
     for tag, v in res["speeds_kmh"].items():

@@ -177,3 +177,16 @@ def test_tables45_takes_figure8s_large_fold_as_its_seed(monkeypatch, tmp_path):
     for part in plan["tables45"]:
         assert part.inputs == (f"figure8.{part.name}.diagram",)
         assert tags.index(part.inputs[0]) < tags.index(part.tag)
+
+
+def test_a_long_message_in_a_report_table_loses_its_explanations_not_its_numbers():
+    from railhunt.analysis.paper.reproduce import _cell_text
+
+    message = ("derailment criterion: wheel w4L has Y/Q = 0.392 above Nadal's limit 0.101 since t = 8.38 s, for "
+               "0.055 s >= --derail-time 0.05 s (flange climb; the run stopped and keeps the samples up to this one) "
+               "at t = 8.435 s")
+    assert _cell_text(message) == ("derailment criterion: wheel w4L has Y/Q = 0.392 above Nadal's limit 0.101 since "
+                                   "t = 8.38 s, for 0.055 s >= --derail-time 0.05 s at t = 8.435 s")
+    long = " ".join(f"word{i}" for i in range(60))
+    cut = _cell_text(long)
+    assert len(cut) <= 164 and cut.endswith(" ...") and long.startswith(cut[:-4])
