@@ -124,10 +124,13 @@ def figures(o: dict[str, Outcome]) -> list[tuple[str, str, str]]:
     return [
         ("f per call: SX VM (inside CasADi) / compiled C", per_call(1), "≥ 10×"),
         ("df/dx per call: SX VM / compiled C", per_call(2), "≥ 10×"),
-        ("compiled f: instructions per call, share inside the contact B-spline lookups (callgrind)",
-         grab(o, "rhs_profile", r"^tables\s+\d+\s+\d+\s+(\d+)\s+(\d+)\s+\d+\s+([\d.]+).*\n"
-                                r"elastic\s+\d+\s+\d+\s+(\d+)\s+(\d+)\s+\d+\s+([\d.]+)",
-              "rigid {1} Ir, {2} ({0} lookups); elastic {4} Ir, {5} ({3} lookups)"), "—"),
+        ("compiled f: instructions per call (callgrind), CasADi's B-spline lookups -> railhunt's piecewise "
+         "polynomials (share of f inside the lookups)",
+         grab(o, "rhs_profile", r"^tables\s+casadi\s+\d+\s+\d+\s+\d+\s+(\d+)\s+\d+\s+([\d.]+).*\n"
+                                r"tables\s+pp\s+\d+\s+\d+\s+\d+\s+(\d+)\s+\d+\s+([\d.]+).*\n"
+                                r"elastic\s+casadi\s+\d+\s+\d+\s+\d+\s+(\d+)\s+\d+\s+([\d.]+).*\n"
+                                r"elastic\s+pp\s+\d+\s+\d+\s+\d+\s+(\d+)\s+\d+\s+([\d.]+)",
+              "rigid {0} -> {2} Ir ({1} -> {3}); elastic {4} -> {6} Ir ({5} -> {7})"), "—"),
         ("compiling the vehicle C, cold", grab(o, "codegen_cold", r"^compiled : .*\(built in ([\d.]+) s\)", "{} s"), "≤ 15 s"),
         ("building the vehicle in a new process, empty / warm disk cache (incl. imports)",
          grab(o, "linear", r"vehicle build in a new process: empty disk cache ([\d.]+) s, warm ([\d.]+) s",
