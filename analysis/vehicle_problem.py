@@ -48,15 +48,15 @@ import hashlib
 import json
 import time
 import warnings
-from collections import OrderedDict
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
-from typing import Any, Hashable, Iterable
+from typing import Any, Iterable
 
 import numpy as np
 
 from railhunt.continuation.integrators import CompiledRK4Flow, IntegratorSettings
 from railhunt.continuation.problem import Problem
+from railhunt.continuation.lru import LRUCache
 from railhunt.model.errors import InputError
 from railhunt.model.params import Params, load_params
 from railhunt.model.units import kmh_to_ms
@@ -71,34 +71,8 @@ MAX_SETUPS = 8
 _MAX_CONTACTS = 4
 
 
-class _LRU:
-    """A dict with at most ``size`` entries; the least recently used one goes first."""
-
-    def __init__(self, size: int) -> None:
-        self.size = size
-        self._d: OrderedDict[Hashable, Any] = OrderedDict()
-
-    def get(self, key: Hashable) -> Any:
-        hit = self._d.get(key)
-        if hit is not None:
-            self._d.move_to_end(key)
-        return hit
-
-    def put(self, key: Hashable, value: Any) -> None:
-        self._d[key] = value
-        self._d.move_to_end(key)
-        while len(self._d) > self.size:
-            self._d.popitem(last=False)
-
-    def clear(self) -> None:
-        self._d.clear()
-
-    def __len__(self) -> int:
-        return len(self._d)
-
-
-_SETUPS = _LRU(MAX_SETUPS)
-_CONTACTS = _LRU(_MAX_CONTACTS)
+_SETUPS = LRUCache(MAX_SETUPS)
+_CONTACTS = LRUCache(_MAX_CONTACTS)
 
 #: vehicle fields the contact model reads (besides the contact, conical and track sections)
 _CONTACT_VEHICLE_FIELDS = ("R_0", "d_0", "W")
@@ -402,7 +376,7 @@ class _StoredContact:
 
 
 #: vehicles built in this process by their content hash: their chain-rule Jacobian can still be built
-_BUILT = _LRU(_MAX_CONTACTS)
+_BUILT = LRUCache(_MAX_CONTACTS)
 
 
 def _vehicle(params: Params, gyro: str, symbolic: tuple[str, ...], build: dict[str, Any],

@@ -48,6 +48,7 @@ import numpy as np
 
 from railhunt.continuation.eigen import Crossing, EigenSweep, first_crossing
 from railhunt.continuation.jsonable import fields_json, json_ready
+from railhunt.continuation.lru import LRUCache
 from railhunt.continuation.newton import NewtonSettings, newton
 from railhunt.continuation.problem import Problem
 
@@ -55,8 +56,9 @@ __all__ = ["HopfPoint", "HopfCurve", "hopf_system", "solve_hopf", "locate_hopf",
            "continue_hopf"]
 
 #: compiled augmented/multilinear Functions per right-hand side: they depend on ``rhs`` only,
-#: so problems that differ in reference values (``with_params``) share them
-_FUNCTIONS: dict[tuple[int, type], tuple[ca.Function, dict]] = {}
+#: so problems that differ in reference values (``with_params``) share them; the least recently used
+#: right-hand sides go first (a sweep builds one per point)
+_FUNCTIONS: LRUCache = LRUCache(8)
 
 
 @dataclass(frozen=True, eq=False)
@@ -222,22 +224,15 @@ class _Buffered:
 
 #: _Buffered per Function (the stored Function keeps id() from being reused); at most
 #: _MAX_CACHED entries, the oldest dropped first, so that it does not keep every vehicle alive
-_BUFFERED: dict[int, _Buffered] = {}
 _MAX_CACHED = 64
+_BUFFERED: LRUCache = LRUCache(_MAX_CACHED)
 
 
 def _buffered(fun: ca.Function) -> _Buffered:
     hit = _BUFFERED.get(id(fun))
     if hit is None or hit.fun is not fun:
         hit = _BUFFERED[id(fun)] = _Buffered(fun)
-        _bound(_BUFFERED)
     return hit
-
-
-def _bound(cache: dict) -> None:
-    """Drop the oldest entries of ``cache`` beyond ``_MAX_CACHED``."""
-    while len(cache) > _MAX_CACHED:
-        cache.pop(next(iter(cache)))
 
 
 def _augmented_functions(problem: Problem, idx: int) -> tuple[ca.Function, ca.Function, ca.Function]:
@@ -357,7 +352,7 @@ def _complex_form(fun: ca.Function, x: np.ndarray, p: np.ndarray, *args: np.ndar
 
 
 #: ``fun.map(k)`` per (Function, k): building a map costs more than evaluating it
-_MAPS: dict[tuple[int, int], tuple[ca.Function, ca.Function]] = {}
+_MAPS: LRUCache = LRUCache(_MAX_CACHED)
 
 
 def _mapped(fun: ca.Function, k: int) -> ca.Function:
@@ -654,7 +649,7 @@ def _lyapunov_functions(problem: Problem) -> tuple[ca.Function, ca.Function]:
 
 
 #: ``fun.map(k)`` over every input but the parameter vector, per (Function, k)
-_STATE_MAPS: dict[tuple[int, int], tuple[ca.Function, ca.Function]] = {}
+_STATE_MAPS: LRUCache = LRUCache(_MAX_CACHED)
 
 
 def _mapped_states(fun: ca.Function, k: int) -> ca.Function:
@@ -664,7 +659,6 @@ def _mapped_states(fun: ca.Function, k: int) -> ca.Function:
     hit = _STATE_MAPS.get((id(fun), k))
     if hit is None or hit[0] is not fun:  # the stored reference keeps id() from being reused
         hit = _STATE_MAPS[(id(fun), k)] = (fun, fun.map(f"{fun.name()}_smap{k}", "serial", k, [1], []))
-        _bound(_STATE_MAPS)
     return hit[1]
 
 

@@ -29,6 +29,7 @@ import casadi as ca
 import numpy as np
 
 from railhunt.continuation.interrupts import casadi_call
+from railhunt.continuation.lru import LRUCache
 from railhunt.continuation.problem import Problem
 
 __all__ = ["IntegratorSettings", "FlowMap", "FlowJacobian", "IntegrationError", "CompiledRK4Flow", "flow_map",
@@ -464,7 +465,8 @@ def _finite(a: np.ndarray) -> np.ndarray:
     return a
 
 
-_CACHE: dict[tuple[int, IntegratorSettings], tuple[ca.Function, FlowMap]] = {}
+#: flow maps per (right-hand side, settings); the least recently used go first (a sweep builds one rhs per point)
+_CACHE: LRUCache = LRUCache(8)
 
 
 def flow_map(problem: Problem, settings: IntegratorSettings | None = None, **options: Any) -> FlowMap:

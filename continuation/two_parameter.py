@@ -56,6 +56,7 @@ from railhunt.continuation.curve import (CurvePoint, CurveProblem, CurveSettings
                                          trace_curve)
 from railhunt.continuation.events import LOCATED
 from railhunt.continuation.hopf import HopfPoint, first_lyapunov, hopf_system, solve_hopf
+from railhunt.continuation.lru import LRUCache
 from railhunt.continuation.newton import NewtonSettings, newton
 from railhunt.continuation.problem import Problem
 
@@ -488,7 +489,8 @@ def hopf_curve(problem: Problem, hopf: HopfPoint, par2: str, settings: Codim2Set
 
 
 # ---------------------------------------------------------------------------- extended systems in CasADi
-_SYSTEM_FUNCTIONS: dict[tuple[str, int, int, int], tuple[ca.Function, Any]] = {}
+#: built extended systems per (kind, right-hand side, ...); the least recently used go first
+_SYSTEM_FUNCTIONS: LRUCache = LRUCache(8)
 
 
 def _system_function(name: str, problem: Problem, k1: int, k2: int, build) -> ca.Function:

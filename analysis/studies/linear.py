@@ -35,6 +35,7 @@ from railhunt.analysis.vehicle_problem import VehicleSetup, vehicle_problem
 from railhunt.continuation import (EigenSweep, HopfPoint, Problem, continue_hopf, eigen_sweep, first_crossing,
                                    first_lyapunov, locate_hopf)
 from railhunt.continuation.hopf import first_lyapunov_at
+from railhunt.continuation.lru import LRUCache
 from railhunt.continuation.roots import brentq
 from railhunt.model.errors import InputError
 from railhunt.model.params import Params, load_params, with_params
@@ -113,7 +114,7 @@ def l1_robust(problem: Problem, hopf: HopfPoint) -> tuple[float, float, float]:
 
 
 #: Jacobians at the reference state as functions of p only, per right-hand side (see _jacobians_at_x0)
-_JACOBIANS_AT_X0: dict[tuple[int, bytes], tuple[Any, Any, "_JacobianChunks", "_JacobianChunks"]] = {}
+_JACOBIANS_AT_X0: LRUCache = LRUCache(8)
 #: speeds per batched evaluation of the scan (a few more than needed past the crossing are cheap)
 _SCAN_CHUNK = 16
 

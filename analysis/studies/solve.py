@@ -43,6 +43,7 @@ from scipy.optimize import brentq
 from railhunt.analysis.vehicle_problem import GYRO_OPTIONS, vehicle_problem
 from railhunt.continuation import CurveSettings, HopfPoint, solve_hopf
 from railhunt.continuation.jsonable import json_ready
+from railhunt.continuation.lru import LRUCache
 from railhunt.continuation.two_parameter import Codim2Settings, hopf_curve
 from railhunt.model.errors import InputError
 from railhunt.model.params import Params, with_params
@@ -238,14 +239,11 @@ def hopf_speed_at(params: Params, gyro: str, settings: SolveSettings) -> dict[st
     if hit is None or hit[0] is not setup.problem.rhs:  # the stored reference keeps id() from being reused
         hit = (setup.problem.rhs, _public(_critical_on(setup, setup.problem.p0.copy(), grid, compute_l1=False)))
         _HOPF_SPEEDS[key] = hit
-        while len(_HOPF_SPEEDS) > _MAX_HOPF_SPEEDS:
-            _HOPF_SPEEDS.pop(next(iter(_HOPF_SPEEDS)))
     return copy.deepcopy(hit[1])
 
 
-#: (rhs, result) of :func:`hopf_speed_at` by (id of the rhs, parameter vector, speed grid), oldest first
-_HOPF_SPEEDS: dict[tuple[int, bytes, bytes], tuple[Any, dict[str, Any]]] = {}
-_MAX_HOPF_SPEEDS = 16
+#: (rhs, result) of :func:`hopf_speed_at` by (id of the rhs, parameter vector, speed grid)
+_HOPF_SPEEDS: LRUCache = LRUCache(16)
 
 
 def with_value(params: Params, s: SolveSettings, value: float) -> Params:

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from railhunt.analysis.studies.linear import conical_params
-from railhunt.analysis.vehicle_problem import _LRU, vehicle_problem
+from railhunt.analysis.vehicle_problem import vehicle_problem
 from railhunt.model.errors import InputError
 from railhunt.model.params import load_params, with_param
 
@@ -48,12 +48,3 @@ def test_bad_choices_name_the_field():
 def test_compiled_flow_needs_the_fast_backend(conical):
     with pytest.raises(ValueError, match="backend='fast'"):
         vehicle_problem(conical, "none").flow(10)
-
-
-def test_the_cache_is_bounded_least_recently_used_first():
-    c = _LRU(2)
-    c.put("a", 1)
-    c.put("b", 2)
-    assert c.get("a") == 1  # a is now the most recent
-    c.put("c", 3)
-    assert len(c) == 2 and c.get("b") is None and c.get("a") == 1 and c.get("c") == 3
