@@ -12,6 +12,9 @@ table (``railhunt.model.codegen.synthetic_rhs``).  Rows, all measured in this on
   (d) SX VM inside CasADi    ``F.map(100)`` over 100 states (outputs summed), time / 100
   (e) C inside CasADi        the same map of the ``casadi.external`` Function
 
+and the floor of (e) for f: a compiled function of f's shape that does one multiplication per output, in
+the same map (CasADi's own cost per mapped call of a compiled function), which bounds the ratio (d)/(e).
+
 Absolute times depend on the machine; the ratios are the point.  Each timing is the best
 of ``--repeat`` runs of N calls.
 
@@ -134,10 +137,27 @@ def main(argv: list[str] | None = None) -> int:
                               ("d", "c", "SX VM (no Python) / raw C"), ("d", "e", "SX VM (map) / C (map)"),
                               ("b", "e", "Python call overhead: external / external map")):
         print(f"{meaning:45s}{rows['f'][num] / rows['f'][den]:10.1f}{rows['df/dx'][num] / rows['df/dx'][den]:10.1f}")
+    # what a map costs per call whatever the function does: a compiled function of the same shape that does
+    # (almost) nothing, x * speed, in the same map; no compiled f can be faster than that in (e)
+    floor = _map_floor(nx, batch, n_batches, rep, args.cache_dir)
+    print(f"\nfloor of (e) for f: a compiled x -> x * speed ({nx} inputs and outputs, as f) in the same map "
+          f"{floor * 1e6:.2f} us per call, so SX VM (map) / C (map) <= {rows['f']['d'] / floor:.1f}x for f however "
+          f"fast the compiled f")
     tail = f"; cold compile one source / split parallel {compile_ratio:.2f}x" if compile_ratio else ""
     print(f"ratio SX VM / compiled C inside CasADi (map): f {rows['f']['d'] / rows['f']['e']:.1f}x, "
           f"df/dx {rows['df/dx']['d'] / rows['df/dx']['e']:.1f}x (goal >= 10x){tail}")
     return 0
+
+
+def _map_floor(nx: int, batch: int, n_batches: int, rep: int, cache_dir) -> float:
+    """Seconds per call of a compiled ``x -> x * speed`` (nx states) in the serial map of ``batch`` that
+    (e) uses: CasADi's own cost of a map call of a compiled function with these inputs and outputs."""
+    x, v = ca.SX.sym("x", nx), ca.SX.sym("speed")
+    trivial = ca.Function("map_floor", [x, v], [x * v])
+    ext = compiled(trivial, f"bench:map_floor:{nx}", cache_dir=cache_dir, jacobian=False)["rhs"]
+    emap = ext.map("floor_map", "serial", batch, [], [0])
+    X, V = np.zeros((nx, batch)), np.full((1, batch), 80.0)
+    return _best(lambda: emap(X, V), n_batches, rep) / batch
 
 
 def _children_cpu_s() -> float:

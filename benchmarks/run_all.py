@@ -124,6 +124,9 @@ def figures(o: dict[str, Outcome]) -> list[tuple[str, str, str]]:
     return [
         ("f per call: SX VM (inside CasADi) / compiled C", per_call(1), "≥ 10×"),
         ("df/dx per call: SX VM / compiled C", per_call(2), "≥ 10×"),
+        ("f: a compiled function of f's shape doing nothing, in the same map (CasADi's floor) and the bound it sets",
+         grab(o, "codegen", r"floor of \(e\) for f: .* map ([\d.]+) us per call, so SX VM \(map\) / C \(map\) "
+                            r"<= ([\d.]+)x", "{} µs per call: f's ratio ≤ {}×"), "—"),
         ("compiled f: instructions per call (callgrind), CasADi's B-spline lookups -> railhunt's piecewise "
          "polynomials (share of f inside the lookups)",
          grab(o, "rhs_profile", r"^tables\s+casadi\s+\d+\s+\d+\s+\d+\s+(\d+)\s+\d+\s+([\d.]+).*\n"
