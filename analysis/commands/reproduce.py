@@ -16,7 +16,9 @@ __all__ = ["register", "run", "summary"]
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "reproduce", help="recompute the paper's tables and figures; report.md/.html beside the paper's values",
-        description="Recompute the seed paper's Tables 2-5 and Figures 4-15 and write report.md and report.html "
+        description="Recompute the Tables 2-5 and Figures 4-15 of the study railhunt started from, 'The effect of "
+                    "wheel set gyroscopic action on the hunting stability of high-speed trains', and write report.md "
+                    "and report.html "
                     "(figures embedded) under --out, railhunt's values beside the paper's. Finished sections are "
                     "kept under --out/sections and reused when the same command is run again. Independent parts of "
                     "the sections run in parallel on a local dask cluster (--workers).")
