@@ -50,7 +50,7 @@ import numpy as np
 
 from railhunt.analysis.io import to_jsonable, write_atomic
 from railhunt.analysis.paper import data as paper
-from railhunt.analysis.paper.report import Report
+from railhunt.analysis.paper.report import Report, fmt
 from railhunt.analysis.paper.what_reproduces import report_what_reproduces, what_reproduces
 from railhunt.model.params import Params, load_params, with_param
 
@@ -761,7 +761,7 @@ def _build_report(out: Path, options: ReproduceOptions, done: dict[str, dict]) -
                "tables23": lambda: _report_tables23(rep, out, done.get("tables23")),
                "conicity": lambda: _report_conicity(rep, out, done.get("conicity")),
                "what_reproduces": lambda: report_what_reproduces(rep, done.get("what_reproduces")),
-               "figure8": lambda: _report_figure8(rep, out, done.get("figure8")),
+               "figure8": lambda: _report_figure8(rep, out, done.get("figure8"), done.get("linear")),
                "tables45": lambda: _report_tables45(rep, done.get("tables45"), done.get("figure8")),
                "simulations": lambda: _report_simulations(rep, out, done.get("simulations"), options)}
     failed: dict[str, str] = {}
@@ -846,10 +846,21 @@ def _report_conicity(rep, out, sec):
     _figure(rep, out, sec, "map", "Linear critical speed vs equivalent conicity (conical contact), by mode")
 
 
-def _report_figure8(rep, out, sec):
+def _report_figure8(rep, out, sec, linear=None):
     res = _opened(rep, "Nonlinear stability (paper Section 4, Figure 8)", sec, "Bifurcation diagram")
     if res is None:
         return
+    lin = {g: _get(linear, "result", g, "linear_critical_speed_kmh") for g in ("none", "both")}
+    linear_contact = _get(linear, "key", "params", "model")
+    if linear_contact != FLANGE_CONTACT and all(isinstance(v, (int, float)) for v in lin.values()):
+        here = {g: res["continuation"].get(g, {}).get("hopf_speed_kmh") for g in ("none", "both")}
+        rep.paragraph(
+            "Why the Hopf speeds here differ from the linear section's: that section (like the paper's Sections 2-3) "
+            f"uses the parameter file's contact (contact.model = {linear_contact}), "
+            f"{lin['none']:.2f} / {lin['both']:.2f} km/h without / with "
+            f"gyro; this one the contact that reaches the flange, the quasi-elastic two-point contact on laterally "
+            f"flexible rails, where the same vehicle loses stability at {fmt(here['none'], 2)} / "
+            f"{fmt(here['both'], 2)} km/h.")
     rows = []
     for g, pk in (("none", "without"), ("both", "with")):
         co, bf = res["continuation"].get(g, {}), res["brute_force"].get(g, {})

@@ -190,3 +190,25 @@ def test_a_long_message_in_a_report_table_loses_its_explanations_not_its_numbers
     long = " ".join(f"word{i}" for i in range(60))
     cut = _cell_text(long)
     assert len(cut) <= 164 and cut.endswith(" ...") and long.startswith(cut[:-4])
+
+
+def test_figure8_says_why_its_hopf_speed_is_not_the_linear_sections(tmp_path):
+    """The linear section runs on the parameter file's contact, Figure 8 on the flange contact: when the two
+    differ the report says so with both speeds, and says nothing when they are the same contact."""
+    from railhunt.analysis.paper import reproduce as rep_module
+    from railhunt.analysis.paper.report import Report
+
+    sec = {"status": "ok", "message": "", "figures": {},
+           "result": {"continuation": {"none": {"hopf_speed_kmh": 294.554}, "both": {"hopf_speed_kmh": 298.83}},
+                      "brute_force": {"none": {}, "both": {}}}}
+
+    def text(model):
+        linear = {"key": {"params": {"model": model}},
+                  "result": {"none": {"linear_critical_speed_kmh": 297.04}, "both": {"linear_critical_speed_kmh": 301.56}}}
+        rep = Report("t", tmp_path)
+        rep_module._report_figure8(rep, tmp_path, sec, linear)
+        return rep.markdown()
+
+    assert ("(contact.model = tables), 297.04 / 301.56 km/h without / with gyro" in text("tables")
+            and "loses stability at 294.55 / 298.83 km/h" in text("tables"))
+    assert "Why the Hopf speeds" not in text(rep_module.FLANGE_CONTACT)
