@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["wickens_parameters", "knife_edge_cone", "wheel_radius_for", "consistent_conical",
+__all__ = ["wickens_parameters", "knife_edge_cone", "wheel_radius_for", "consistent_conical", "conical_kinematics",
            "CONICAL_SYMBOLIC_NAMES", "SymbolicConicalContact"]
 
 #: parameters of the conical contact that may be symbolic inputs of the vehicle
@@ -117,17 +117,28 @@ def consistent_conical(conicity: float, delta_0: float, r_0: float, d_0: float, 
             "wheel_radius": wheel_radius_for(conicity, delta_0, r_0, d_0, rail_radius)}
 
 
+def conical_kinematics(y, R0, d0, lam, delta0, eps, sigma) -> dict:
+    """The linear cone's kinematic quantities at the lateral shift ``y`` (m), the one place they are written:
+
+        r_L,R = R_0 +- lambda y,   delta_L,R = delta_0 +- epsilon y / d_0,   phi_w = sigma y / d_0,
+        dphi/dy = sigma / d_0.
+
+    Any argument may be a number or a CasADi expression (``y`` an SX symbol for the contact Function);
+    lengths in m, angles in rad.
+    """
+    return {"r_L": R0 + lam * y, "r_R": R0 - lam * y,
+            "delta_L": delta0 + eps * y / d0, "delta_R": delta0 - eps * y / d0,
+            "phi_w": sigma * y / d0, "dphi_dy": sigma / d0 + 0 * y}
+
+
 class SymbolicConicalContact:
     """The linear conical contact with some of :data:`CONICAL_SYMBOLIC_NAMES` as CasADi SX symbols.
 
     What :func:`railhunt.model.vehicle.build_vehicle` reads of a contact model (``kind``,
     ``points``, ``y_min``, ``y_max`` in m, ``N_ref`` in N, ``table`` and ``geometry(y)``), with
-    the expressions of the conical contact (``railhunt.model.contact``, module docstring)
-    written in the same operations on the same operands, so that a vehicle built with the
-    symbols and evaluated at values gives the numbers of the vehicle built at those values:
-
-        r_L,R = R_0 +- lambda y,   delta_L,R = delta_0 +- epsilon y / d_0,   phi_w = sigma y / d_0,
-        dphi/dy = sigma / d_0,     N_ref = W / (2 cos delta_0).
+    the kinematics of the numeric conical contact from the same :func:`conical_kinematics` and its
+    N_ref = W / (2 cos delta_0) in the same operations, so that a vehicle built with the symbols and
+    evaluated at values gives the numbers of the vehicle built at those values.
 
     The other keys (creep coefficients, semi-axes, shares, rail positions) do not depend on
     these four and are those of ``reference``, the numeric conical contact model of the
@@ -167,11 +178,7 @@ class SymbolicConicalContact:
     def geometry(self, y):
         """Every key of the conical contact at the lateral shift ``y`` (m; an SX scalar): SX expressions."""
         g = dict(self.reference.geometry(y))
-        R0, d0 = self._R0, self._d0
-        lam, delta0, eps, sigma = (self._value[k] for k in CONICAL_SYMBOLIC_NAMES)
-        g.update({"r_L": R0 + lam * y, "r_R": R0 - lam * y,
-                  "delta_L": delta0 + eps * y / d0, "delta_R": delta0 - eps * y / d0,
-                  "phi_w": sigma * y / d0, "dphi_dy": sigma / d0 + 0 * y})
+        g.update(conical_kinematics(y, self._R0, self._d0, *(self._value[k] for k in CONICAL_SYMBOLIC_NAMES)))
         return g
 
     def centred_rolling_radius(self) -> float:

@@ -70,6 +70,7 @@ from typing import Any, Mapping, Sequence
 import casadi as ca
 import numpy as np
 
+from railhunt.model.conical_geometry import conical_kinematics
 from railhunt.model.creep import creep_coefficients, kalker_coefficients, shear_modulus, smoothstep
 from railhunt.model.hertz import hertz_ellipse, ratio_from_curvatures, wheel_rail_curvature_sums
 
@@ -414,12 +415,8 @@ def _tables_function(y: np.ndarray, columns: Mapping[str, np.ndarray], points: S
 def _conical_function(R0: float, d0: float, lam: float, delta0: float, eps: float, sigma: float,
                       f: Mapping[str, float], a: float) -> ca.Function:
     ys = ca.SX.sym("y")
-    outs = {
-        "r_L": R0 + lam * ys, "r_R": R0 - lam * ys,
-        "delta_L": delta0 + eps * ys / d0, "delta_R": delta0 - eps * ys / d0,
-        "phi_w": sigma * ys / d0, "z_w": 0 * ys, "dphi_dy": sigma / d0 + 0 * ys,
-        "ytrack_L": d0 + ys, "ytrack_R": -d0 + ys, "share_L": 1 + 0 * ys, "share_R": 1 + 0 * ys,
-    }
+    outs = {**conical_kinematics(ys, R0, d0, lam, delta0, eps, sigma),
+            "z_w": 0 * ys, "ytrack_L": d0 + ys, "ytrack_R": -d0 + ys, "share_L": 1 + 0 * ys, "share_R": 1 + 0 * ys}
     for s in ("L", "R"):
         for q in ("f11", "f22", "f23", "f33"):
             outs[f"{q}_{s}"] = f[q] + 0 * ys
